@@ -1,0 +1,1 @@
+"""coopmanip_env: the plant (see README)."""
