@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env._jit import njit
-from coopmanip_env.so3 import skew
+from coopmanip_env.so3 import cross, mm, mv, skew
 
 #: Saturation readings, as integers for the compiled kernels.
 SATURATION_MODES = {"command": 0, "delivered": 1}
@@ -27,7 +27,7 @@ SATURATION_MODES = {"command": 0, "delivered": 1}
 def grasp_map(R: np.ndarray, r: np.ndarray) -> np.ndarray:
     """H(R, r) (6, 6) = [[I3, 0], [[R r]x, I3]]: wrench at a grasp point r -> wrench at P."""
     H = np.eye(6)
-    H[3:6, 0:3] = skew(R @ r)
+    H[3:6, 0:3] = skew(mv(R, r))
     return H
 
 
@@ -81,7 +81,7 @@ def Y_rho(R: np.ndarray, u: np.ndarray) -> np.ndarray:
     for j in range(3):
         e = np.zeros(3)
         e[j] = 1.0
-        Y[3:6, 3 * j : 3 * j + 3] = -u[j] * (skew(e) @ R)
+        Y[3:6, 3 * j : 3 * j + 3] = -u[j] * mm(skew(e), R)
     return Y
 
 
@@ -98,8 +98,7 @@ def Hbar(R: np.ndarray, lam: np.ndarray, rho: np.ndarray) -> np.ndarray:
     for j in range(3):
         e = np.zeros(3)
         e[j] = 1.0
-        Q = skew(R @ rho[3 * j : 3 * j + 3]) @ e
-        H[3:6, j] = Q
+        H[3:6, j] = cross(mv(R, rho[3 * j : 3 * j + 3]), e)
     return H
 
 
@@ -111,11 +110,10 @@ def Hbar_solve(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, y: np.ndarray) -
         u[j] = y[j] / lam[j]
     t = y[3:6].copy()
     for j in range(3):
-        rj = R @ rho[3 * j : 3 * j + 3]
-        # column j of Q is rj x e_j
+        # column j of Q is (R rho_j) x e_j
         e = np.zeros(3)
         e[j] = 1.0
-        t -= (skew(rj) @ e) * u[j]
+        t -= cross(mv(R, rho[3 * j : 3 * j + 3]), e) * u[j]
     for j in range(3):
         u[3 + j] = t[j] / lam[3 + j]
     return u
@@ -125,5 +123,5 @@ def Hbar_solve(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, y: np.ndarray) -
 def Y_r(R: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """Y_r(R, tau) (6, 3) = [[0], [-[f]x R]] so that ``H(R, r) tau = tau + Y_r(R, tau) r``."""
     Y = np.zeros((6, 3))
-    Y[3:6, :] = -skew(tau[0:3]) @ R
+    Y[3:6, :] = -mm(skew(tau[0:3]), R)
     return Y

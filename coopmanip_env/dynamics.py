@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env._jit import njit
-from coopmanip_env.so3 import cross, quat_mul, quat_to_rot, skew
+from coopmanip_env.so3 import cross, inv3, mm, mtv, mv, quat_mul, quat_to_rot, skew
 
 #: Names of the entries of theta, in order.
 THETA_NAMES = ("m", "h_x", "h_y", "h_z", "I_xx", "I_yy", "I_zz", "I_xy", "I_yz", "I_zx")
@@ -138,9 +138,9 @@ def is_physically_consistent(theta: np.ndarray, tol: float = 0.0) -> bool:
 @njit
 def mass_matrix(R: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """M(x, theta) (6, 6), symmetric; positive definite for physically consistent theta."""
-    c = R @ theta[1:4]
+    c = mv(R, theta[1:4])
     Sc = skew(c)
-    IP = R @ inertia_matrix(theta) @ R.T
+    IP = mm(mm(R, inertia_matrix(theta)), R.T)
     M = np.zeros((6, 6))
     for i in range(3):
         M[i, i] = theta[0]
@@ -154,11 +154,11 @@ def mass_matrix(R: np.ndarray, theta: np.ndarray) -> np.ndarray:
 @njit
 def coriolis_matrix(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """C(x, xdot, theta) (6, 6) with the signs of erratum 1; ``Mdot - 2C`` is skew."""
-    c = R @ theta[1:4]
-    IP = R @ inertia_matrix(theta) @ R.T
+    c = mv(R, theta[1:4])
+    IP = mm(mm(R, inertia_matrix(theta)), R.T)
     Sw = skew(w)
-    WC = Sw @ skew(c)
-    B = Sw @ IP + skew(cross(c, v))
+    WC = mm(Sw, skew(c))
+    B = mm(Sw, IP) + skew(cross(c, v))
     C = np.zeros((6, 6))
     for i in range(3):
         for j in range(3):
@@ -197,9 +197,9 @@ def regressor(R: np.ndarray, v: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.
     bv = b[0:3]
     bw = b[3:6]
     Sw = skew(w)
-    Hf = (skew(aw) + Sw @ skew(bw)) @ R
-    Ht = (-skew(av) - Sw @ skew(bv) + skew(bw) @ skew(v)) @ R
-    Lt = R @ _inertia_action(R.T @ aw) + Sw @ R @ _inertia_action(R.T @ bw)
+    Hf = mm(skew(aw) + mm(Sw, skew(bw)), R)
+    Ht = mm(-skew(av) - mm(Sw, skew(bv)) + mm(skew(bw), skew(v)), R)
+    Lt = mm(R, _inertia_action(mtv(R, aw))) + mm(mm(Sw, R), _inertia_action(mtv(R, bw)))
     Y = np.zeros((6, 10))
     for i in range(3):
         Y[i, 0] = av[i]
@@ -215,17 +215,18 @@ def regressor(R: np.ndarray, v: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.
 # Forward dynamics and integration (the plant)
 # ----------------------------------------------------------------------------------------
 @njit
-def com_form(theta: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """(m, r_b (3,), inverse of the inertia about the CoM (3, 3)) used by the integrator."""
+def com_form(theta: np.ndarray) -> tuple:
+    """(m, r_b (3,), Ic (3, 3), Ic^-1 (3, 3)): mass, CoM seen from P and inertia about the CoM
+    (body axes), the form the integrator uses."""
     m = theta[0]
     r = theta[1:4] / m
     Ic = inertia_matrix(theta) - m * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
-    return m, r, np.linalg.inv(Ic)
+    return m, r, Ic, inv3(Ic)
 
 
 @njit
 def forward_dynamics(
-    R: np.ndarray, w: np.ndarray, tau_p: np.ndarray, m: float, r_b: np.ndarray, Ic_inv: np.ndarray
+    R: np.ndarray, w: np.ndarray, tau_p: np.ndarray, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Accelerations (vdot, wdot) of P for the wrench tau_p at P (Newton-Euler about the CoM).
 
@@ -233,12 +234,12 @@ def forward_dynamics(
     on the centre of mass, the rotational ones about it, and P's acceleration follows by rigid
     kinematics ``vdot_P = a_c - wdot x c - w x (w x c)`` with ``c = R r_b``. ``v`` does not enter.
     """
-    c = R @ r_b
+    c = mv(R, r_b)
     f = tau_p[0:3]
     t_c = tau_p[3:6] - cross(c, f)
-    Ic_inv_w = R @ Ic_inv @ R.T
-    Ic_w = np.linalg.inv(Ic_inv_w)
-    wdot = Ic_inv_w @ (t_c - cross(w, Ic_w @ w))
+    # rotational dynamics in body axes: Ic wbdot = R^T t_c - wb x Ic wb (wb = R^T w)
+    wb = mtv(R, w)
+    wdot = mv(R, mv(Ic_inv, mtv(R, t_c) - cross(wb, mv(Ic, wb))))
     vdot = f / m - cross(wdot, c) - cross(w, cross(w, c))
     return vdot, wdot
 
@@ -248,7 +249,7 @@ def total_wrench(R: np.ndarray, grasp: np.ndarray, delivered: np.ndarray) -> np.
     """tau_p (6,) = sum_i H(R, r_i) tau_i for delivered grasp wrenches (N, 6) at grasp (N, 3)."""
     tau = np.zeros(6)
     for i in range(grasp.shape[0]):
-        ri = R @ grasp[i]
+        ri = mv(R, grasp[i])
         f = delivered[i, 0:3]
         tau[0:3] += f
         tau[3:6] += delivered[i, 3:6] + cross(ri, f)
@@ -257,7 +258,7 @@ def total_wrench(R: np.ndarray, grasp: np.ndarray, delivered: np.ndarray) -> np.
 
 @njit
 def state_derivative(
-    x: np.ndarray, m: float, r_b: np.ndarray, Ic_inv: np.ndarray, grasp: np.ndarray, delivered: np.ndarray
+    x: np.ndarray, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray, grasp: np.ndarray, delivered: np.ndarray
 ) -> np.ndarray:
     """d/dt of the 13-state ``[p, q, v, w]`` with the grasp wrenches (inertial) held constant.
 
@@ -265,7 +266,7 @@ def state_derivative(
     """
     R = quat_to_rot(x[3:7])
     tau = total_wrench(R, grasp, delivered)
-    vdot, wdot = forward_dynamics(R, x[10:13], tau, m, r_b, Ic_inv)
+    vdot, wdot = forward_dynamics(R, x[10:13], tau, m, r_b, Ic, Ic_inv)
     wq = np.zeros(4)
     wq[1:4] = x[10:13]
     dx = np.empty(13)
@@ -282,6 +283,7 @@ def rk4_step(
     dt: float,
     m: float,
     r_b: np.ndarray,
+    Ic: np.ndarray,
     Ic_inv: np.ndarray,
     grasp: np.ndarray,
     delivered: np.ndarray,
@@ -292,10 +294,10 @@ def rk4_step(
     O(dt^5), so the scheme stays 4th order, and R = quat_to_rot(q) is orthogonal to rounding
     error at every step however many steps are taken.
     """
-    k1 = state_derivative(x, m, r_b, Ic_inv, grasp, delivered)
-    k2 = state_derivative(x + 0.5 * dt * k1, m, r_b, Ic_inv, grasp, delivered)
-    k3 = state_derivative(x + 0.5 * dt * k2, m, r_b, Ic_inv, grasp, delivered)
-    k4 = state_derivative(x + dt * k3, m, r_b, Ic_inv, grasp, delivered)
+    k1 = state_derivative(x, m, r_b, Ic, Ic_inv, grasp, delivered)
+    k2 = state_derivative(x + 0.5 * dt * k1, m, r_b, Ic, Ic_inv, grasp, delivered)
+    k3 = state_derivative(x + 0.5 * dt * k2, m, r_b, Ic, Ic_inv, grasp, delivered)
+    k4 = state_derivative(x + dt * k3, m, r_b, Ic, Ic_inv, grasp, delivered)
     xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     xn[3:7] /= np.sqrt(np.sum(xn[3:7] * xn[3:7]))
     return xn
@@ -308,6 +310,7 @@ def integrate(
     n_sub: int,
     m: float,
     r_b: np.ndarray,
+    Ic: np.ndarray,
     Ic_inv: np.ndarray,
     grasp: np.ndarray,
     delivered: np.ndarray,
@@ -315,5 +318,5 @@ def integrate(
     """Advance the state by ``duration`` [s] in ``n_sub`` RK4 sub-steps (wrenches held constant)."""
     h = duration / n_sub
     for _ in range(n_sub):
-        x = rk4_step(x, h, m, r_b, Ic_inv, grasp, delivered)
+        x = rk4_step(x, h, m, r_b, Ic, Ic_inv, grasp, delivered)
     return x

@@ -40,6 +40,69 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @njit
+def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Small dense product A @ B by loops (numba's ``@`` calls BLAS, slow for 3x3 and 6x6)."""
+    n, k = A.shape
+    m = B.shape[1]
+    C = np.zeros((n, m))
+    for i in range(n):
+        for l in range(k):
+            a = A[i, l]
+            if a != 0.0:
+                for j in range(m):
+                    C[i, j] += a * B[l, j]
+    return C
+
+
+@njit
+def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Small dense product A @ x by loops."""
+    n, k = A.shape
+    y = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for l in range(k):
+            s += A[i, l] * x[l]
+        y[i] = s
+    return y
+
+
+@njit
+def mtv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Small dense product A.T @ x by loops."""
+    n, k = A.shape
+    y = np.zeros(k)
+    for l in range(n):
+        xl = x[l]
+        for i in range(k):
+            y[i] += A[l, i] * xl
+    return y
+
+
+@njit
+def inv3(A: np.ndarray) -> np.ndarray:
+    """Inverse of a 3x3 matrix by cofactors."""
+    a, b, c = A[0, 0], A[0, 1], A[0, 2]
+    d, e, f = A[1, 0], A[1, 1], A[1, 2]
+    g, h, i = A[2, 0], A[2, 1], A[2, 2]
+    co0 = e * i - f * h
+    co1 = f * g - d * i
+    co2 = d * h - e * g
+    det = a * co0 + b * co1 + c * co2
+    out = np.empty((3, 3))
+    out[0, 0] = co0 / det
+    out[1, 0] = co1 / det
+    out[2, 0] = co2 / det
+    out[0, 1] = (c * h - b * i) / det
+    out[1, 1] = (a * i - c * g) / det
+    out[2, 1] = (b * g - a * h) / det
+    out[0, 2] = (b * f - c * e) / det
+    out[1, 2] = (c * d - a * f) / det
+    out[2, 2] = (a * e - b * d) / det
+    return out
+
+
+@njit
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
     """Unit quaternion [w, x, y, z] -> rotation matrix (3, 3). The input is normalised first."""
     n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
@@ -155,7 +218,7 @@ def mrp_G(s: np.ndarray) -> np.ndarray:
     """
     S = skew(s)
     s2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2]
-    return 0.5 * (1.0 + s2) * np.eye(3) - S + S @ S
+    return 0.5 * (1.0 + s2) * np.eye(3) - S + mm(S, S)
 
 
 @njit

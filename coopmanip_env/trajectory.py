@@ -1,0 +1,169 @@
+"""Reference trajectories (SPEC 7).
+
+A trajectory is any object with ``evaluate(t) -> Reference`` giving the reference pose of the
+measurement point P and its first two derivatives in closed form. The default is
+:class:`Lemniscate`, the paper's eight-shaped path of the cube's geometric centre with the object
+turning about the inertial z axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from coopmanip_env._jit import njit
+from coopmanip_env.so3 import cross, mm, mv, rot_z
+
+
+class Reference(NamedTuple):
+    """Reference for P at one instant; every vector in inertial coordinates.
+
+    p (3,) [m], R (3, 3) rotation P -> I, v (3,) [m/s], w (3,) [rad/s],
+    a (3,) = dv/dt [m/s^2], alpha (3,) = dw/dt [rad/s^2].
+    """
+
+    p: np.ndarray
+    R: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+    a: np.ndarray
+    alpha: np.ndarray
+
+
+@runtime_checkable
+class Trajectory(Protocol):
+    """What the environment needs of a user trajectory."""
+
+    def evaluate(self, t: float) -> Reference:  # pragma: no cover - protocol
+        ...
+
+
+@njit
+def _phase(t: float, omega: float, t_ramp: float) -> tuple[float, float, float]:
+    """Phase phi(t) with phi(0) = 0 whose rate ramps smoothly from 0 to omega over t_ramp.
+
+    The rate follows the quintic smoothstep s(x) = 10x^3 - 15x^4 + 6x^5, so phi, its rate and its
+    acceleration are continuous (the reference acceleration is C^1). Returns (phi, phidot, phiddot).
+    """
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t_ramp <= 0.0 or t >= t_ramp:
+        return omega * (t - 0.5 * t_ramp), omega, 0.0
+    x = t / t_ramp
+    x2 = x * x
+    x3 = x2 * x
+    phi = omega * t_ramp * (2.5 * x2 * x2 - 3.0 * x3 * x2 + x3 * x3)
+    phid = omega * (10.0 * x3 - 15.0 * x2 * x2 + 6.0 * x3 * x2)
+    phidd = omega / t_ramp * (30.0 * x2 - 60.0 * x3 + 30.0 * x2 * x2)
+    return phi, phid, phidd
+
+
+@njit
+def lemniscate_eval(t: float, params: np.ndarray) -> tuple:
+    """Closed-form lemniscate reference for P; ``params`` as packed by :meth:`Lemniscate.packed`.
+
+    Geometric centre: ``c(phi) = c0 + [a sin(phi), (a/2) sin(2 phi), b sin(phi)]``; attitude
+    ``R_ref = Rz(n phi) R0`` (n = number of turns per lap); ``p_ref = c - R_ref r_gc``.
+    Returns (p, R, v, w, a, alpha).
+    """
+    a = params[0]
+    omega = params[1]
+    n = params[2]
+    t_ramp = params[3]
+    b = params[4]
+    c0 = params[5:8]
+    r_gc = params[8:11]
+    R0 = params[11:20].copy().reshape(3, 3)
+    phi, phd, phdd = _phase(t, omega, t_ramp)
+    s1, c1 = np.sin(phi), np.cos(phi)
+    s2, c2 = np.sin(2.0 * phi), np.cos(2.0 * phi)
+    # shape and its derivatives with respect to phi
+    f = np.array([a * s1, 0.5 * a * s2, b * s1])
+    f1 = np.array([a * c1, a * c2, b * c1])
+    f2 = np.array([-a * s1, -2.0 * a * s2, -b * s1])
+    c = c0 + f
+    cd = f1 * phd
+    cdd = f2 * phd * phd + f1 * phdd
+    ez = np.array([0.0, 0.0, 1.0])
+    R = mm(rot_z(n * phi), R0)
+    w = ez * (n * phd)
+    alpha = ez * (n * phdd)
+    # P = c - R r_gc: d = R r_gc is a body-fixed vector of the reference
+    d = mv(R, r_gc)
+    wd = cross(w, d)
+    p = c - d
+    v = cd - wd
+    acc = cdd - cross(alpha, d) - cross(w, wd)
+    return p, R, v, w, acc, alpha
+
+
+@dataclass(frozen=True)
+class Lemniscate:
+    """Eight-shaped path of the cube's geometric centre, with the object turning about z.
+
+    Parameters
+    ----------
+    size : half-width ``a`` of the eight along x [m] (the y half-width is a/2).
+    period : time of one lap of the eight at cruise speed [s].
+    turns : full turns of the object about the inertial z axis per lap (paper: 3).
+    ramp_time : the phase rate rises smoothly from 0 to 2 pi / period over this time [s], so the
+        reference starts at rest (position, velocity and acceleration continuous).
+    height : amplitude of an optional out-of-plane motion along z [m] (0: planar).
+    center : the eight's centre in inertial coordinates [m].
+    centre_offset : the cube's geometric centre seen from P, in P coordinates [m]
+        (for P at the centre of the top face of a cube of side s: ``(0, 0, -s/2)``).
+    R0 : attitude of P at phase 0.
+    """
+
+    size: float = 1.0
+    period: float = 100.0
+    turns: float = 3.0
+    ramp_time: float = 10.0
+    height: float = 0.0
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    centre_offset: tuple[float, float, float] = (0.0, 0.0, -0.5)
+    R0: tuple[tuple[float, float, float], ...] = field(default=((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)))
+
+    def __post_init__(self) -> None:
+        for name in ("size", "period"):
+            val = getattr(self, name)
+            if not np.isfinite(val) or val <= 0:
+                raise ValueError(f"Lemniscate.{name} must be a positive finite number, got {val!r}")
+        if not np.isfinite(self.ramp_time) or self.ramp_time < 0:
+            raise ValueError(f"Lemniscate.ramp_time must be >= 0, got {self.ramp_time!r}")
+        for name in ("turns", "height"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"Lemniscate.{name} must be finite, got {getattr(self, name)!r}")
+        R0 = np.asarray(self.R0, dtype=float)
+        if R0.shape != (3, 3) or not np.allclose(R0 @ R0.T, np.eye(3), atol=1e-9) or np.linalg.det(R0) < 0:
+            raise ValueError(f"Lemniscate.R0 must be a 3x3 rotation matrix, got {self.R0!r}")
+        for name in ("center", "centre_offset"):
+            if np.asarray(getattr(self, name), dtype=float).shape != (3,):
+                raise ValueError(f"Lemniscate.{name} must have 3 entries, got {getattr(self, name)!r}")
+        object.__setattr__(self, "_packed", self._pack())
+
+    def _pack(self) -> np.ndarray:
+        return np.concatenate(
+            [
+                [self.size, 2.0 * np.pi / self.period, self.turns, self.ramp_time, self.height],
+                np.asarray(self.center, dtype=float),
+                np.asarray(self.centre_offset, dtype=float),
+                np.asarray(self.R0, dtype=float).reshape(9),
+            ]
+        )
+
+    @property
+    def packed(self) -> np.ndarray:
+        """The (20,) parameter vector the compiled :func:`lemniscate_eval` reads."""
+        return self._packed  # type: ignore[attr-defined]
+
+    def evaluate(self, t: float) -> Reference:
+        return Reference(*lemniscate_eval(float(t), self._packed))  # type: ignore[attr-defined]
+
+    def scaled(self, factor: float) -> "Lemniscate":
+        """The same path with ``size`` (and ``height``) multiplied by ``factor`` (demand scans)."""
+        from dataclasses import replace
+
+        return replace(self, size=self.size * factor, height=self.height * factor)
