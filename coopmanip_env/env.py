@@ -152,6 +152,11 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         return self._np_random
 
     @property
+    def dt(self) -> float:
+        """Control period [s] (public: an agent knows how often it acts)."""
+        return self.config.dt
+
+    @property
     def time(self) -> float:
         """Simulated time since reset [s]."""
         return max(self._k, 0) * self.config.dt

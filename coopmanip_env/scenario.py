@@ -74,6 +74,19 @@ def grasp_points_on_faces(n_agents: int, side: float = 1.0, centre_offset: Seque
     return np.array(pts)
 
 
+def _tangential_directions(normals: np.ndarray) -> np.ndarray:
+    """Fixed unit directions, each orthogonal to its row of ``normals`` (seeded, so every run agrees)."""
+    rng = np.random.default_rng(20240601)
+    out = np.zeros_like(normals)
+    for i, nrm in enumerate(normals):
+        d = rng.standard_normal(3)
+        nn = np.linalg.norm(nrm)
+        if nn > 0:
+            d -= (d @ nrm) / nn**2 * nrm
+        out[i] = d / np.linalg.norm(d)
+    return out
+
+
 def cube_inertia(mass: float, side: float) -> np.ndarray:
     """Inertia of a homogeneous cube about its centre [kg m^2]: m s^2 / 6 on each axis."""
     return np.eye(3) * mass * side * side / 6.0
@@ -118,6 +131,9 @@ class ScenarioConfig:
     n_agents: int = 4
     grasp_points: tuple[tuple[float, float, float], ...] | None = None
     """(N, 3) grasp points r_i, P coordinates [m]; None: :func:`grasp_points_on_faces`."""
+    grasp_error: float = 0.0
+    """With ``grasp_points=None``: the true grasps lie off the face centres by this distance [m],
+    along a fixed (seeded) direction in each face, so that nobody knows them exactly."""
     force_limit: Any = None
     """Per-axis force limit [N]: None (no saturation), scalar, (3,), (N,) or (N, 3)."""
     torque_limit: Any = None
@@ -191,8 +207,12 @@ class ScenarioConfig:
                 f"(smallest eigenvalue {eig:.3g}); check mass, com_offset and inertia_com (triangle inequalities)"
             )
         n = int(self.n_agents)
+        if not (np.isfinite(self.grasp_error) and 0 <= self.grasp_error < 0.5 * self.side):
+            raise ConfigError(f"grasp_error must lie in [0, side/2) m, got {self.grasp_error!r}")
         if self.grasp_points is None:
             grasp = grasp_points_on_faces(n, self.side, self._geometric_centre())
+            if self.grasp_error > 0:
+                grasp = grasp + self.grasp_error * _tangential_directions(grasp - self._geometric_centre())
         else:
             grasp = np.asarray(self.grasp_points, dtype=float)
             if grasp.ndim != 2 or grasp.shape[1] != 3:
@@ -319,6 +339,7 @@ def _paper_base(name: str) -> ScenarioConfig:
         inertia_com=tuple(map(tuple, cube_inertia(mass, side) + np.array([[0.3, 0.1, 0.0], [0.1, -0.2, 0.05], [0.0, 0.05, 0.4]]))),
         n_agents=4,
         grasp_points=None,
+        grasp_error=0.03,
         sensor_noise_std=1e-3,
         trajectory=Lemniscate(size=2.0, period=100.0, turns=3.0, ramp_time=10.0, centre_offset=(0.0, 0.0, -0.5 * side)),
         dt=0.01,
