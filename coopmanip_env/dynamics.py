@@ -185,29 +185,71 @@ def _inertia_action(alpha: np.ndarray) -> np.ndarray:
 
 
 @njit
+def _cross_into(out: np.ndarray, a0: float, a1: float, a2: float, b0: float, b1: float, b2: float) -> None:
+    out[0] = a1 * b2 - a2 * b1
+    out[1] = a2 * b0 - a0 * b2
+    out[2] = a0 * b1 - a1 * b0
+
+
+@njit
 def regressor(R: np.ndarray, v: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Y(x, xdot, a, b) (6, 10) with ``Y @ theta = M(x, theta) a + C(x, xdot, theta) b``.
 
     ``xdot = [v; w]``; ``a``, ``b`` are 6-vectors. The paper's ``Y_theta(x, xdot, xddot)`` is
     ``regressor(R, v, w, xddot, xdot)`` and its ``Ybar_theta(x, xdot, xi, xidot)`` (11) is
     ``regressor(R, v, w, xidot, xi)``.
+
+    Column by column (c_j = R e_j, the body axes in I):
+    - m:   [a_v; 0]
+    - h_j: [a_w x c_j + w x (b_w x c_j);  -a_v x c_j - w x (b_v x c_j) + b_w x (v x c_j)]
+    - I_k: [0; R E_k R^T a_w + w x (R E_k R^T b_w)], E_k the unit symmetric matrix of entry k.
     """
-    av = a[0:3]
-    aw = a[3:6]
-    bv = b[0:3]
-    bw = b[3:6]
-    Sw = skew(w)
-    Hf = mm(skew(aw) + mm(Sw, skew(bw)), R)
-    Ht = mm(-skew(av) - mm(Sw, skew(bv)) + mm(skew(bw), skew(v)), R)
-    Lt = mm(R, _inertia_action(mtv(R, aw))) + mm(mm(Sw, R), _inertia_action(mtv(R, bw)))
     Y = np.zeros((6, 10))
     for i in range(3):
-        Y[i, 0] = av[i]
-        for j in range(3):
-            Y[i, 1 + j] = Hf[i, j]
-            Y[3 + i, 1 + j] = Ht[i, j]
-        for j in range(6):
-            Y[3 + i, 4 + j] = Lt[i, j]
+        Y[i, 0] = a[i]
+    t1 = np.empty(3)
+    t2 = np.empty(3)
+    for j in range(3):
+        c0, c1, c2 = R[0, j], R[1, j], R[2, j]
+        # force rows
+        _cross_into(t1, b[3], b[4], b[5], c0, c1, c2)  # b_w x c
+        _cross_into(t2, w[0], w[1], w[2], t1[0], t1[1], t1[2])  # w x (b_w x c)
+        _cross_into(t1, a[3], a[4], a[5], c0, c1, c2)  # a_w x c
+        for i in range(3):
+            Y[i, 1 + j] = t1[i] + t2[i]
+        # torque rows
+        _cross_into(t1, b[0], b[1], b[2], c0, c1, c2)  # b_v x c
+        _cross_into(t2, w[0], w[1], w[2], t1[0], t1[1], t1[2])  # w x (b_v x c)
+        for i in range(3):
+            Y[3 + i, 1 + j] = -t2[i]
+        _cross_into(t1, a[0], a[1], a[2], c0, c1, c2)  # a_v x c
+        for i in range(3):
+            Y[3 + i, 1 + j] -= t1[i]
+        _cross_into(t1, v[0], v[1], v[2], c0, c1, c2)  # v x c
+        _cross_into(t2, b[3], b[4], b[5], t1[0], t1[1], t1[2])  # b_w x (v x c)
+        for i in range(3):
+            Y[3 + i, 1 + j] += t2[i]
+    # inertia columns, with alpha = R^T a_w and beta = R^T b_w (body coordinates)
+    al = np.zeros(3)
+    be = np.zeros(3)
+    for k in range(3):
+        for i in range(3):
+            al[k] += R[i, k] * a[3 + i]
+            be[k] += R[i, k] * b[3 + i]
+    la = _inertia_action(al)
+    lb = _inertia_action(be)
+    for k in range(6):
+        # q1 = R L(alpha)[:, k], q2 = R L(beta)[:, k]
+        q10 = R[0, 0] * la[0, k] + R[0, 1] * la[1, k] + R[0, 2] * la[2, k]
+        q11 = R[1, 0] * la[0, k] + R[1, 1] * la[1, k] + R[1, 2] * la[2, k]
+        q12 = R[2, 0] * la[0, k] + R[2, 1] * la[1, k] + R[2, 2] * la[2, k]
+        q20 = R[0, 0] * lb[0, k] + R[0, 1] * lb[1, k] + R[0, 2] * lb[2, k]
+        q21 = R[1, 0] * lb[0, k] + R[1, 1] * lb[1, k] + R[1, 2] * lb[2, k]
+        q22 = R[2, 0] * lb[0, k] + R[2, 1] * lb[1, k] + R[2, 2] * lb[2, k]
+        _cross_into(t1, w[0], w[1], w[2], q20, q21, q22)
+        Y[3, 4 + k] = q10 + t1[0]
+        Y[4, 4 + k] = q11 + t1[1]
+        Y[5, 4 + k] = q12 + t1[2]
     return Y
 
 

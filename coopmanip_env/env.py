@@ -224,6 +224,15 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         self._noise_pos += 1
         return z
 
+    def noise_sequence(self, n_steps: int) -> np.ndarray:
+        """The next ``n_steps`` measurement-noise draws (n_steps, 12), consumed from the stream.
+
+        For compiled closed-loop runners that replay this environment bit for bit: after
+        ``reset(seed)``, step k of the episode uses row k. The environment should not be stepped
+        afterwards (its stream has moved on).
+        """
+        return np.array([self._noise() for _ in range(n_steps)]).reshape(n_steps, NOISE_DIM)
+
     def _validate(self, actions: dict) -> np.ndarray:
         if self._done:
             raise EpisodeEndedError("the episode has ended (or reset() was never called): call reset() before step()")

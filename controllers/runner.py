@@ -1,0 +1,232 @@
+"""Closed-loop simulation of a scenario with a scripted controller, in one compiled loop.
+
+:func:`simulate` replays exactly what the public API does (``env.reset(seed)``, then
+``env.step(policy(obs))`` until the episode ends) but runs the plant step and every agent's
+controller kernels inside one numba loop: same arithmetic, same noise stream, same
+termination rules, hence bit-identical results (a test checks this), at a fraction of the cost.
+:func:`simulate_api` is the same run through the public Python API, for checking and for
+controllers that have no compiled loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from controllers.base import Prior, ScriptedPolicy
+from controllers.indirect import IndirectAdaptiveController, IndirectGains, indirect_command, indirect_update
+from coopmanip_env._jit import njit
+from coopmanip_env.env import CoopManipEnv
+from coopmanip_env.metrics import MetricsRecorder, compute_metrics
+from coopmanip_env.observation import OBS, OBS_DIM
+from coopmanip_env.plant import DIAG_DIM, REF_DIM, env_step
+from coopmanip_env.scenario import ScenarioConfig, make_scenario
+
+#: termination codes of the compiled loop, and their reasons
+_REASONS = {
+    0: None,
+    1: "non-finite state (the simulation diverged)",
+    2: "position error exceeds max_position_error",
+    3: "speed exceeds max_speed",
+    4: "the controller produced a non-finite command",
+}
+KIND_INDIRECT = 0
+
+_U = OBS.slices["u"]
+
+
+@dataclass
+class RunResult:
+    """Outcome of one closed-loop run: metrics (SPEC 7), divergence and per-step traces.
+
+    traces: ``t`` (T,), ``position_error`` (T,) [m], ``orientation_error`` (T,),
+    ``commanded``/``produced``/``delivered`` (T, N, 6), ``theta_hat`` (T, N, 10) (each agent's
+    inertial estimate), ``p_error`` (T, 3) — sample k is the state after step k.
+    """
+
+    scenario: str
+    controller: str
+    seed: int
+    metrics: dict
+    diverged: bool
+    reason: str | None
+    steps: int
+    traces: dict = field(default_factory=dict, repr=False)
+
+    def record(self) -> dict:
+        """One tidy record (JSON-friendly) of this run."""
+        m = self.metrics
+        return {
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "seed": self.seed,
+            "position_error_mm": m["position_error_mm"],
+            "orientation_error": m["orientation_error"],
+            "orientation_error_1e3": m["orientation_error_1e3"],
+            "fuel_force": m["fuel_force"],
+            "fuel_torque": m["fuel_torque"],
+            "max_position_error_mm": m["max_position_error_mm"],
+            "diverged": self.diverged,
+            "reason": self.reason,
+            "duration": m["duration"],
+            "steps": self.steps,
+        }
+
+
+@njit
+def _loop(
+    kind: int, x: np.ndarray, lam: np.ndarray, limits: np.ndarray, mode: int, dt: float, n_sub: int, body: tuple,
+    grasp: np.ndarray, ft: np.ndarray, fa: np.ndarray, fl: np.ndarray, next_fault: np.ndarray,
+    noise_std: np.ndarray, noise: np.ndarray, traj: np.ndarray, inv_scale2: np.ndarray, obs0: np.ndarray,
+    S: np.ndarray, G: np.ndarray, LO: np.ndarray, HI: np.ndarray, EPS: np.ndarray,
+    max_pos: float, max_speed: float,
+    out_perr: np.ndarray, out_serr: np.ndarray, out_cmd: np.ndarray, out_wrench: np.ndarray, out_theta: np.ndarray,
+) -> tuple:
+    n_steps = noise.shape[0]
+    n = obs0.shape[0]
+    obs = obs0.copy()
+    obs_prev = obs0.copy()
+    obs_next = np.empty_like(obs0)
+    u_cmd = np.empty((n, 6))
+    wrench = np.empty((2, n, 6))
+    diag = np.empty(DIAG_DIM)
+    ref_given = np.zeros(REF_DIM)
+    xi_sum = np.zeros(6)
+    for i in range(n):
+        xi_sum += S[i, 0:6]
+    for k in range(n_steps):
+        # --- controller: update with the wrench produced over the last period, then command
+        if kind == KIND_INDIRECT:
+            if k > 0:
+                for i in range(n):
+                    indirect_update(S[i], obs_prev[i], obs[i, 43:49], xi_sum, G[i], LO[i], HI[i], EPS[i], dt)
+                xi_sum[:] = 0.0
+                for i in range(n):
+                    xi_sum += S[i, 0:6]
+            for i in range(n):
+                u_cmd[i] = indirect_command(S[i], obs[i], G[i])
+        for i in range(n):
+            for j in range(6):
+                if not np.isfinite(u_cmd[i, j]):
+                    return k, 4
+        # --- plant
+        status = env_step(x, u_cmd, lam, limits, mode, k, dt, n_sub, body, grasp, ft, fa, fl, next_fault,
+                          noise_std, noise[k], traj, ref_given, inv_scale2, obs_next, wrench, diag)
+        obs_prev[:, :] = obs
+        obs[:, :] = obs_next
+        out_perr[k] = diag[0]
+        out_serr[k] = diag[1]
+        out_cmd[k] = u_cmd
+        out_wrench[k] = wrench
+        for i in range(n):
+            out_theta[k, i] = S[i, 6:16]
+        if status != 0:
+            return k + 1, 1
+        if diag[0] > max_pos:
+            return k + 1, 2
+        v2 = x[7] * x[7] + x[8] * x[8] + x[9] * x[9]
+        w2 = x[10] * x[10] + x[11] * x[11] + x[12] * x[12]
+        if max(v2, w2) > max_speed * max_speed:
+            return k + 1, 3
+    return n_steps, 0
+
+
+def make_controller(kind: str, env: Any, prior: Prior | None = None, gains: Any = None) -> ScriptedPolicy:
+    """A controller by name ("indirect", ...) built from the environment's public face."""
+    if kind == "indirect":
+        return IndirectAdaptiveController.from_env(env, prior, gains=gains)
+    raise ValueError(f"unknown controller {kind!r}; known: ['indirect']")
+
+
+def _kind_code(ctrl: ScriptedPolicy) -> int:
+    if isinstance(ctrl, IndirectAdaptiveController):
+        return KIND_INDIRECT
+    raise ValueError(f"no compiled loop for {type(ctrl).__name__}; use simulate_api")
+
+
+def _controller_arrays(ctrl: ScriptedPolicy) -> tuple:
+    team = ctrl.team
+    S = np.stack([a.s for a in team])
+    G = np.stack([a.gains for a in team])
+    LO = np.stack([a.lo for a in team])
+    HI = np.stack([a.hi for a in team])
+    EPS = np.stack([a.eps for a in team])
+    return S, G, LO, HI, EPS
+
+
+def simulate(
+    scenario: ScenarioConfig | str,
+    controller: str = "indirect",
+    seed: int = 0,
+    prior: Prior | None = None,
+    gains: Any = None,
+    **overrides: Any,
+) -> RunResult:
+    """Run one episode in the compiled loop; returns metrics, divergence and traces."""
+    env = CoopManipEnv(make_scenario(scenario, **overrides))
+    cfg = env.config
+    if env._traj_params.shape[0] == 0:
+        raise ValueError("the compiled runner needs the built-in Lemniscate trajectory; use simulate_api for others")
+    if cfg.action_mode != "raw":
+        raise ValueError("scripted controllers need action_mode='raw'")
+    obs, infos = env.reset(seed=seed)
+    ctrl = make_controller(controller, env, prior, gains)
+    ctrl.reset(obs, infos)
+    kind = _kind_code(ctrl)
+    S, G, LO, HI, EPS = _controller_arrays(ctrl)
+    n_steps = env.max_steps
+    noise = env.noise_sequence(n_steps)
+    n = cfg.n_agents
+    perr = np.zeros(n_steps)
+    serr = np.zeros(n_steps)
+    cmd = np.zeros((n_steps, n, 6))
+    wrench = np.zeros((n_steps, 2, n, 6))
+    theta = np.zeros((n_steps, n, 10))
+    obs0 = np.stack([obs[a] for a in env.possible_agents])
+    steps, code = _loop(
+        kind, env._x, env._lam, env._limits, env._mode, cfg.dt, cfg.physics_substeps, env._body, env._grasp,
+        env._fault_times, env._fault_agents, env._fault_lams, env._next_fault, env._noise_std, noise,
+        env._traj_params, env._inv_scale2, obs0, S, G, LO, HI, EPS, cfg.max_position_error, cfg.max_speed,
+        perr, serr, cmd, wrench, theta,
+    )
+    t = cfg.dt * np.arange(1, steps + 1)
+    traces = {
+        "t": t, "position_error": perr[:steps], "orientation_error": serr[:steps], "commanded": cmd[:steps],
+        "produced": wrench[:steps, 0], "delivered": wrench[:steps, 1], "theta_hat": theta[:steps],
+    }
+    metrics = compute_metrics(t, perr[:steps], serr[:steps], wrench[:steps, 1], cfg.dt) if steps else {}
+    return RunResult(cfg.name, ctrl.name, seed, metrics, code != 0, _REASONS[code], steps, traces)
+
+
+def simulate_api(
+    scenario: ScenarioConfig | str,
+    controller: str | ScriptedPolicy = "indirect",
+    seed: int = 0,
+    prior: Prior | None = None,
+    gains: Any = None,
+    **overrides: Any,
+) -> RunResult:
+    """The same run through the public API: ``env.step(policy(obs))`` in a Python loop."""
+    env = CoopManipEnv(make_scenario(scenario, **overrides))
+    obs, infos = env.reset(seed=seed)
+    ctrl = make_controller(controller, env, prior, gains) if isinstance(controller, str) else controller
+    ctrl.reset(obs, infos)
+    rec = MetricsRecorder(env.dt)
+    thetas = []
+    reason = None
+    steps = 0
+    while env.agents:
+        actions = ctrl(obs)
+        obs, rewards, terms, truncs, infos = env.step(actions)
+        rec.record(infos)
+        if hasattr(ctrl, "team"):
+            thetas.append(np.stack([a.theta_hat.copy() for a in ctrl.team]))
+        steps += 1
+        reason = next(iter(infos.values())).get("termination_reason")
+    arrays = rec.as_arrays()
+    traces = dict(arrays)
+    if thetas:
+        traces["theta_hat"] = np.stack(thetas)
+    return RunResult(env.config.name, ctrl.name, seed, rec.metrics(), reason is not None, reason, steps, traces)
