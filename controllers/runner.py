@@ -133,11 +133,17 @@ def _loop(
     return n_steps, 0
 
 
+#: Controllers by name: constructor from (env, prior, gains).
+CONTROLLERS = {
+    "indirect": lambda env, prior, gains: IndirectAdaptiveController.from_env(env, prior, gains=gains),
+}
+
+
 def make_controller(kind: str, env: Any, prior: Prior | None = None, gains: Any = None) -> ScriptedPolicy:
-    """A controller by name ("indirect", ...) built from the environment's public face."""
-    if kind == "indirect":
-        return IndirectAdaptiveController.from_env(env, prior, gains=gains)
-    raise ValueError(f"unknown controller {kind!r}; known: ['indirect']")
+    """A controller by name (a key of :data:`CONTROLLERS`) built from the environment's public face."""
+    if kind not in CONTROLLERS:
+        raise ValueError(f"unknown controller {kind!r}; known: {sorted(CONTROLLERS)}")
+    return CONTROLLERS[kind](env, prior, gains)
 
 
 def _kind_code(ctrl: ScriptedPolicy) -> int:

@@ -1,0 +1,367 @@
+"""``coopmanip reproduce``: the paper's simulation study (Tables I-II, Fig. 2) and a sensitivity sweep.
+
+Every number printed or drawn comes from runs made by this module (:func:`run_study`); the
+paper's own values are shown beside them for comparison only (:data:`PAPER_VALUES`, SPEC 7).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import pathlib
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from controllers.runner import CONTROLLERS, RunResult, simulate
+from coopmanip_env.scenario import PAPER_FAULT_TIME, make_scenario
+
+SCENARIOS = ("paper-1", "paper-2", "paper-3")
+METRICS = ("position_error_mm", "orientation_error_1e3", "fuel_force", "fuel_torque")
+METRIC_LABELS = {
+    "position_error_mm": "pos. err [mm]",
+    "orientation_error_1e3": "orient. err [1e-3]",
+    "fuel_force": "fuel force [N^2 s]",
+    "fuel_torque": "fuel torque [N^2 m^2 s]",
+}
+#: The paper's Tables I and II (SPEC 7); None where the paper reports instability.
+PAPER_VALUES = {
+    ("paper-1", "direct"): (0.851, 0.501, 140.9, 460.7),
+    ("paper-2", "direct"): (1.56, 0.894, 132.7, 457.9),
+    ("paper-3", "direct"): None,
+    ("paper-1", "indirect"): (1.11, 0.503, 118.2, 457.1),
+    ("paper-2", "indirect"): (1.35, 1.3, 114.7, 453.2),
+    ("paper-3", "indirect"): (12.6, 1.69, 119.1, 467.3),
+}
+
+
+def _progress(total: int, desc: str):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="run", leave=True)
+
+
+def run_study(
+    scenarios: Sequence[str] = SCENARIOS,
+    controllers: Sequence[str] = ("indirect", "direct", "direct-noproj"),
+    seeds: int = 1,
+    keep_traces: Sequence[tuple[str, str]] = (),
+    progress: bool = True,
+    **overrides: Any,
+) -> tuple[list[dict], dict]:
+    """Run every (scenario, controller, seed); returns (records, {(scenario, controller): RunResult of seed 0})."""
+    records: list[dict] = []
+    kept: dict = {}
+    jobs = [(s, c, k) for s in scenarios for c in controllers for k in range(seeds)]
+    bar = _progress(len(jobs), "reproduce") if progress else None
+    for scenario, ctrl, seed in jobs:
+        res = simulate(scenario, ctrl, seed=seed, **overrides)
+        rec = res.record()
+        records.append(rec)
+        if seed == 0 and (scenario, ctrl) in keep_traces:
+            kept[(scenario, ctrl)] = res
+        if bar is not None:
+            outcome = "DIVERGED" if rec["diverged"] else "{:.2f} mm".format(rec["position_error_mm"])
+            bar.set_postfix_str(f"{scenario} {ctrl} seed {seed}: {outcome}")
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return records, kept
+
+
+def summarize(records: list[dict]) -> list[dict]:
+    """Mean and standard deviation over seeds for each (scenario, controller)."""
+    groups: dict = {}
+    for r in records:
+        groups.setdefault((r["scenario"], r["controller"]), []).append(r)
+    rows = []
+    for (scenario, ctrl), rs in groups.items():
+        row = {"scenario": scenario, "controller": ctrl, "runs": len(rs), "diverged": sum(r["diverged"] for r in rs)}
+        for m in METRICS:
+            vals = np.array([r[m] for r in rs], dtype=float)
+            row[m] = float(vals.mean())
+            row[m + "_std"] = float(vals.std(ddof=1)) if len(vals) > 1 else 0.0
+        rows.append(row)
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    """Tables I and II side by side with the paper's numbers (mean +- std over seeds)."""
+    lines = []
+    head = f"{'scenario':9} {'controller':14} " + " ".join(f"{METRIC_LABELS[m]:>27}" for m in METRICS) + "  diverged"
+    lines.append(head)
+    lines.append("-" * len(head))
+    for row in rows:
+        cells = []
+        for m in METRICS:
+            cells.append(f"{row[m]:>10.4g} +- {row[m + '_std']:<8.2g}".rjust(27))
+        lines.append(f"{row['scenario']:9} {row['controller']:14} " + " ".join(cells) + f"  {row['diverged']}/{row['runs']}")
+        base = row["controller"].split("-")[0]
+        paper = PAPER_VALUES.get((row["scenario"], base), "missing")
+        if paper != "missing" and (row["controller"] == base):
+            if paper is None:
+                lines.append(f"{'':9} {'  paper':14} {'unstable (parameter wind-up)':>27}")
+            else:
+                lines.append(f"{'':9} {'  paper':14} " + " ".join(f"{v:>27.4g}" for v in paper))
+    return "\n".join(lines)
+
+
+def write_records(records: list[dict], out: pathlib.Path, stem: str = "results") -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{stem}.json").write_text(json.dumps(records, indent=1))
+    with open(out / f"{stem}.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(records[0].keys()))
+        w.writeheader()
+        w.writerows(records)
+
+
+# ------------------------------------------------------------------------------------------
+# Figures
+# ------------------------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def estimation_errors(res: RunResult) -> np.ndarray:
+    """(T, N) norm of each agent's inertial-parameter estimation error, against what its
+    estimate should converge to: theta for the indirect controller, alpha_i theta for the direct
+    one (its agents estimate their share, SPEC 6). The truth is read here, by the evaluation,
+    never by a controller."""
+    cfg = make_scenario(res.scenario)
+    theta = cfg.theta
+    th = res.traces["theta_hat"]
+    n = th.shape[1]
+    target = theta if res.controller == "indirect" else theta / n
+    return np.linalg.norm(th - target[None, None, :], axis=2)
+
+
+def figure_estimation(kept: dict, out: pathlib.Path, scenario: str = "paper-3") -> pathlib.Path:
+    """The paper's Fig. 2: |theta^_i - theta_i*| of each agent over time, both controllers."""
+    plt = _plt()
+    ctrls = [c for c in ("indirect", "direct", "direct-noproj") if (scenario, c) in kept]
+    fig, axes = plt.subplots(len(ctrls), 1, figsize=(8, 2.6 * len(ctrls)), sharex=True, squeeze=False)
+    for ax, c in zip(axes[:, 0], ctrls):
+        res = kept[(scenario, c)]
+        err = estimation_errors(res)
+        for i in range(err.shape[1]):
+            ax.plot(res.traces["t"], err[:, i], label=f"agent {i + 1}", lw=1.2)
+        ax.axvline(PAPER_FAULT_TIME, ls="--", color="k", lw=1)
+        ax.set_yscale("log")
+        title = f"{c}: " + ("|theta^_i - theta|" if c == "indirect" else "|theta^_i - theta/N|")
+        if res.diverged:
+            title += f"  (lost at t = {res.traces['t'][-1]:.1f} s: {res.reason})"
+        ax.set_title(title, fontsize=9)
+        ax.set_ylabel("estimation error")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8, ncol=4)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.suptitle(f"{scenario}: inertial-parameter estimation error (dashed: fault at {PAPER_FAULT_TIME:g} s)", fontsize=10)
+    fig.tight_layout()
+    path = out / f"fig2_estimation_error_{scenario}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def figure_tracking(kept: dict, out: pathlib.Path) -> pathlib.Path:
+    """Position and orientation error over time, each scenario, each controller."""
+    plt = _plt()
+    scenarios = sorted({s for s, _ in kept})
+    fig, axes = plt.subplots(len(scenarios), 2, figsize=(11, 2.6 * len(scenarios)), sharex=True, squeeze=False)
+    for row, s in zip(axes, scenarios):
+        for (sc, c), res in sorted(kept.items()):
+            if sc != s:
+                continue
+            row[0].plot(res.traces["t"], 1e3 * res.traces["position_error"], label=c, lw=1)
+            row[1].plot(res.traces["t"], res.traces["orientation_error"], label=c, lw=1)
+        row[0].set_ylabel(f"{s}\n|p~| [mm]")
+        row[1].set_ylabel("|sigma~|")
+        for ax in row:
+            ax.set_yscale("log")
+            ax.grid(alpha=0.3)
+            if s != "paper-1":
+                ax.axvline(PAPER_FAULT_TIME, ls="--", color="k", lw=0.8)
+    axes[0, 0].legend(fontsize=8)
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    fig.tight_layout()
+    path = out / "tracking_errors.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def figure_wrenches(res: RunResult, out: pathlib.Path) -> pathlib.Path:
+    """Each agent's commanded vs delivered force and torque (norms), saturation periods shaded."""
+    plt = _plt()
+    t = res.traces["t"]
+    cmd = res.traces["commanded"]
+    prod = res.traces["produced"]
+    dlv = res.traces["delivered"]
+    n = cmd.shape[1]
+    fig, axes = plt.subplots(n, 2, figsize=(11, 2.0 * n), sharex=True, squeeze=False)
+    for i in range(n):
+        saturated = np.any(np.abs(cmd[:, i] - prod[:, i]) > 1e-12, axis=1)
+        for col, (sl, unit) in enumerate(((slice(0, 3), "N"), (slice(3, 6), "N m"))):
+            ax = axes[i, col]
+            ax.plot(t, np.linalg.norm(cmd[:, i, sl], axis=1), lw=0.9, label="commanded")
+            ax.plot(t, np.linalg.norm(dlv[:, i, sl], axis=1), lw=0.9, label="delivered")
+            ymax = ax.get_ylim()[1]
+            ax.fill_between(t, 0, ymax, where=saturated, color="red", alpha=0.15, lw=0, label="saturated")
+            ax.set_ylim(0, ymax)
+            ax.set_ylabel(f"agent {i + 1}\n|{'f' if col == 0 else 't'}| [{unit}]", fontsize=8)
+            ax.axvline(PAPER_FAULT_TIME, ls="--", color="k", lw=0.8)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, loc="upper left")
+    axes[-1, 0].set_xlabel("t [s]")
+    axes[-1, 1].set_xlabel("t [s]")
+    fig.suptitle(f"{res.scenario}, {res.controller}: commanded vs delivered wrench (shaded: saturated)", fontsize=10)
+    fig.tight_layout()
+    path = out / f"wrenches_{res.scenario}_{res.controller}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------------------------------
+# Sensitivity sweep
+# ------------------------------------------------------------------------------------------
+def run_sweep(
+    scales: Sequence[float] = (0.7, 0.8, 0.9, 1.0, 1.1, 1.2),
+    modes: Sequence[str] = ("command", "delivered"),
+    controllers: Sequence[str] = ("indirect", "direct", "direct-noproj"),
+    seed: int = 0,
+    progress: bool = True,
+    **overrides: Any,
+) -> list[dict]:
+    """Scenario 3 over trajectory demand (size x scale), both saturation readings, each controller."""
+    base = make_scenario("paper-3", **overrides)
+    theta = base.theta
+    jobs = [(s, m, c) for m in modes for c in controllers for s in scales]
+    bar = _progress(len(jobs), "sweep") if progress else None
+    recs = []
+    for scale, mode, ctrl in jobs:
+        res = simulate(base, ctrl, seed=seed, trajectory=base.trajectory.scaled(scale), saturation_mode=mode)
+        rec = res.record()
+        err = estimation_errors_from(res, theta)
+        rec.update({"scale": scale, "saturation_mode": mode, "final_estimate_error": float(err[-1].max()) if len(err) else float("nan"),
+                    "max_estimate_error": float(err.max()) if len(err) else float("nan")})
+        recs.append(rec)
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return recs
+
+
+def estimation_errors_from(res: RunResult, theta: np.ndarray) -> np.ndarray:
+    th = res.traces["theta_hat"]
+    if th.shape[0] == 0:
+        return np.zeros((0, 0))
+    target = theta if res.controller == "indirect" else theta / th.shape[1]
+    return np.linalg.norm(th - target[None, None, :], axis=2) / np.linalg.norm(target)
+
+
+def figure_sweep(recs: list[dict], out: pathlib.Path) -> pathlib.Path:
+    """Outcome map: tracking error (and divergence) and estimate error against demand."""
+    plt = _plt()
+    modes = sorted({r["saturation_mode"] for r in recs})
+    ctrls = list(dict.fromkeys(r["controller"] for r in recs))
+    fig, axes = plt.subplots(2, len(modes), figsize=(6 * len(modes), 7), squeeze=False)
+    for col, mode in enumerate(modes):
+        for c in ctrls:
+            rs = sorted((r for r in recs if r["saturation_mode"] == mode and r["controller"] == c), key=lambda r: r["scale"])
+            x = [r["scale"] for r in rs]
+            pe = [r["position_error_mm"] for r in rs]
+            ee = [r["max_estimate_error"] for r in rs]
+            line, = axes[0, col].plot(x, pe, "o-", label=c)
+            axes[1, col].plot(x, ee, "o-", color=line.get_color(), label=c)
+            xd = [r["scale"] for r in rs if r["diverged"]]
+            yd = [r["position_error_mm"] for r in rs if r["diverged"]]
+            axes[0, col].plot(xd, yd, "x", ms=12, mew=2.5, color=line.get_color())
+        axes[0, col].set_title(f"scenario 3, saturation on the {mode} ({'Lambda sat(u)' if mode == 'command' else 'sat(Lambda u)'})", fontsize=10)
+        axes[0, col].set_ylabel("mean |p~| [mm] (x: lost the object)")
+        axes[1, col].set_ylabel("max relative estimate error |theta^-theta*|/|theta*|")
+        axes[1, col].set_xlabel("trajectory demand (size / calibrated size)")
+        for ax in axes[:, col]:
+            ax.set_yscale("log")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "sweep_paper-3.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def format_sweep(recs: list[dict]) -> str:
+    modes = sorted({r["saturation_mode"] for r in recs})
+    ctrls = list(dict.fromkeys(r["controller"] for r in recs))
+    scales = sorted({r["scale"] for r in recs})
+    lines = []
+    for mode in modes:
+        lines.append(f"saturation on the {mode}: mean |p~| [mm] per demand scale (LOST = object lost)")
+        lines.append(f"{'controller':14} " + " ".join(f"{s:>8.2f}" for s in scales))
+        for c in ctrls:
+            cells = []
+            for s in scales:
+                r = next(r for r in recs if r["saturation_mode"] == mode and r["controller"] == c and r["scale"] == s)
+                cells.append(f"{'LOST':>8}" if r["diverged"] else f"{r['position_error_mm']:>8.3g}")
+            lines.append(f"{c:14} " + " ".join(cells))
+        lines.append("")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="coopmanip reproduce",
+        description="Reproduce the paper's comparison (Tables I-II, Fig. 2) of the indirect and direct adaptive controllers.",
+    )
+    ap.add_argument("--scenario", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS), help="scenarios to run (default: all three)")
+    ap.add_argument("--controller", nargs="+", default=["indirect", "direct", "direct-noproj"], choices=sorted(CONTROLLERS),
+                    help="controllers (default: indirect, direct with projection, direct without projection)")
+    ap.add_argument("--seeds", type=int, default=1, help="noise seeds per run (default 1); tables show mean and spread")
+    ap.add_argument("--out", default="results/reproduce", help="output folder for JSON, CSV and PNG (default results/reproduce)")
+    ap.add_argument("--duration", type=float, default=None, help="override the run length [s] (default: the scenario's 200 s)")
+    ap.add_argument("--sweep", action="store_true", help="also run the scenario-3 sensitivity sweep over trajectory demand")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    if args.seeds < 1:
+        ap.error("--seeds must be >= 1")
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    overrides = {} if args.duration is None else {"duration": args.duration}
+    t0 = time.perf_counter()
+    keep = [(s, c) for s in args.scenario for c in args.controller]
+    records, kept = run_study(args.scenario, args.controller, args.seeds, keep_traces=keep, progress=not args.no_progress, **overrides)
+    write_records(records, out)
+    rows = summarize(records)
+    table = format_table(rows)
+    (out / "table.txt").write_text(table + "\n")
+    print()
+    print(table)
+    figs = [figure_tracking(kept, out)]
+    if "paper-3" in args.scenario:
+        figs.append(figure_estimation(kept, out, "paper-3"))
+        for c in args.controller:
+            figs.append(figure_wrenches(kept[("paper-3", c)], out))
+    if args.sweep:
+        recs = run_sweep(controllers=args.controller, progress=not args.no_progress, **overrides)
+        write_records(recs, out, "sweep")
+        text = format_sweep(recs)
+        (out / "sweep.txt").write_text(text + "\n")
+        print()
+        print(text)
+        figs.append(figure_sweep(recs, out))
+    print(f"\n{len(records)} runs in {time.perf_counter() - t0:.1f} s; results in {out}/ (results.json, results.csv, table.txt)")
+    for f in figs:
+        print(f"  figure: {f}")
+    return 0
