@@ -78,7 +78,7 @@ class IndirectGains:
     k_s: float = 0.5
     k_obs: Any = (200.0, 200.0, 200.0, 80.0, 80.0, 80.0)
     n_gain: Any = 2.0
-    gamma: float = 1.0
+    gamma: float = 10.0
     t_gain: Any = 0.5
     upsilon: Any = 0.1
     lambda_eps: float = 0.02

@@ -16,8 +16,8 @@ Implementation notes
 - The axis limits are fixed at construction from the reference path plus a margin of one
   cube half-diagonal plus half a side, with equal scale on the three axes, so frames do not
   jump. Everything static (axes, ticks, path, legend) is drawn once and cached; each frame
-  restores that background and draws only the moving artists (blitting), a few milliseconds
-  per frame.
+  restores that background and draws only the moving artists (blitting): about 10 ms per
+  640x480 frame (the first frame, which builds the figure, takes a few hundred ms).
 - Frames are exactly ``(height, width, 3)`` ``uint8`` and deterministic (same inputs, same
   bytes). A non-finite state (diverged run) is not drawn; the title says so.
 - Pickling drops the figure (``__getstate__``); it is rebuilt lazily on the next draw.
@@ -25,7 +25,6 @@ Implementation notes
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
@@ -62,7 +61,8 @@ class Renderer:
     render_mode : ``"rgb_array"`` (``render`` returns frames) or ``"human"`` (a window).
     force_scale : arrow length per newton of delivered force [m/N].
     dpi : resolution of the figure (fonts scale with it).
-    pause : seconds given to the GUI event loop per ``human`` frame.
+    pause : seconds given to the GUI event loop per ``human`` frame (> 0; skipped when pyplot
+        has a non-interactive backend, e.g. headless).
     """
 
     def __init__(
@@ -104,6 +104,8 @@ class Renderer:
             raise ValueError(f"force_scale must be positive, got {force_scale!r}")
         self.dpi = int(dpi)
         self.pause = float(pause)
+        if not np.isfinite(self.pause) or self.pause <= 0:
+            raise ValueError(f"pause must be a positive number of seconds (plt.pause(0) blocks), got {pause!r}")
         # fixed scene box: path +- (cube half-diagonal + half a side), equal scale on all axes
         margin = 0.5 * np.sqrt(3.0) * side + 0.5 * side
         self._lo = path.min(axis=0) - margin
@@ -116,13 +118,14 @@ class Renderer:
     def _reset_figure(self) -> None:
         self._fig = None
         self._canvas = None
+        self._ax = None
         self._bg = None
         self._art: dict[str, Any] = {}
         self._window = None  # (pyplot figure, AxesImage) in human mode
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        for key in ("_fig", "_canvas", "_bg", "_art", "_window"):
+        for key in ("_fig", "_canvas", "_ax", "_bg", "_art", "_window"):
             state.pop(key, None)
         return state
 
@@ -260,6 +263,7 @@ class Renderer:
             for i in range(N):
                 self._arrow(grasp[i], wrench[i, 0:3], segs[3 + 5 * i: 8 + 5 * i])
             art["segs"].set_segments(segs)
+            # Path3DCollection has no public setter for its 3-D offsets (the usual animation idiom)
             art["grasp"]._offsets3d = (grasp[:, 0], grasp[:, 1], grasp[:, 2])
         else:
             status = "   (state not finite / out of view)"
@@ -318,7 +322,18 @@ class Renderer:
             self._window = (wfig, image)
         else:
             self._window[1].set_data(frame)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # non-interactive backend (headless)
+        if _interactive_backend(plt.get_backend()):
             plt.figure(self._window[0].number)
             plt.pause(self.pause)
+
+
+def _interactive_backend(name: str) -> bool:
+    """Whether pyplot's backend can show a window (headless Agg cannot: nothing to pause for)."""
+    try:
+        from matplotlib.backends import BackendFilter, backend_registry
+
+        return name.lower() in backend_registry.list_builtin(BackendFilter.INTERACTIVE) or (
+            name.lower() not in backend_registry.list_builtin(BackendFilter.NON_INTERACTIVE)
+        )
+    except ImportError:  # pragma: no cover - matplotlib < 3.9
+        return name.lower() not in ("agg", "cairo", "pdf", "pgf", "ps", "svg", "template")

@@ -341,7 +341,7 @@ def _paper_base(name: str) -> ScenarioConfig:
         grasp_points=None,
         grasp_error=0.03,
         sensor_noise_std=1e-3,
-        trajectory=Lemniscate(size=2.0, period=100.0, turns=3.0, ramp_time=10.0, centre_offset=(0.0, 0.0, -0.5 * side)),
+        trajectory=Lemniscate(size=2.35, period=100.0, turns=3.0, ramp_time=20.0, centre_offset=(0.0, 0.0, -0.5 * side)),
         dt=0.01,
         physics_substeps=1,
         duration=200.0,
