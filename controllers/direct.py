@@ -1,0 +1,472 @@
+"""The direct adaptive baseline (SPEC 6; the source paper's ref. [8], Culbertson-Slotine-Schwager).
+
+Each agent runs the same decentralised law from its own observation; there is no communication.
+
+Error signals
+-------------
+Sliding variable ``s = xdot - xdot_r`` with **the same reference signals as the indirect
+controller**: ``xdot_r = xdot_cmd`` and ``xddot_r = xddot_cmd`` of SPEC 4
+(:func:`controllers.signals.command_signals`, gains ``k_p``, ``k_s``). The comparison of the two
+controllers is then about the adaptation scheme, not about the error definition (SPEC 6). With
+``K_p = k_p I3`` and ``K_s = k_s I3``: ``s = [v~ + k_p p~; w~ + k_s sigma~]``.
+
+Law of agent i (SPEC 6)
+-----------------------
+    F_i      = Y(x, xdot, xddot_r, xdot_r) theta^_i - K_D,i s           (wanted wrench at P)
+    u_i_cmd  = H(R, -r^_i) F_i                                          (moved to its grasp)
+    theta^_i_dot = Proj_Theta{ -gamma g(theta^_i)^-1 Y^T s }            (natural law, geodesic)
+    r^_i_dot     = Proj_R{ +Gamma_r Y_r(R, F_i)^T s }
+
+``Y = coopmanip_env.dynamics.regressor(R, v, w, xddot_r, xdot_r)``, ``Y_r`` from
+:mod:`coopmanip_env.actuation`. The regressors use the *commanded* wrench F_i: the agent knows
+nothing of its saturation or efficiency, which is what produces wind-up under saturation (on
+purpose: this is the behaviour the paper reports for [8]).
+
+Why it works without saturation: ``sum_i H(R, r_i) H(R, -r^_i) F_i = sum_i F_i - Y_r(R, F_i) r~_i``
+(``r~_i = r^_i - r_i``) and ``Y theta = sum_i Y alpha_i theta``, so with ``theta~_i = theta^_i -
+alpha_i theta`` the plant reads ``M sdot + C s = -K s + sum_i (Y theta~_i - Y_r(R, F_i) r~_i)``
+(``K = sum_i K_D,i``). With the Lyapunov function
+
+    V = 1/2 s^T M(theta) s + sum_i [ D(alpha_i theta || theta^_i) / gamma + 1/2 r~_i^T Gamma_r^-1 r~_i ]
+
+where D is the Bregman divergence of ``psi = -log det J`` *with the estimate theta^_i as base
+point* (``controllers.adaptation.bregman_divergence(theta_hat_i, alpha_i * theta)``;
+``d/dt D = gamma b . theta~_i`` along ``theta^_i_dot = gamma g^-1 b``), every cross term cancels and
+``Vdot = -s^T K s`` (tested numerically in tests/controllers/test_direct.py). Notation: SPEC 6's
+``D(alpha_i theta || theta^_i)`` is the standard Bregman notation (base point second), while SPEC
+5 and ``bregman_divergence(a, b)`` put the base point first; with the other base point the
+cancellation fails (the test checks that too).
+
+What each agent's estimate converges towards is its share ``alpha_i theta`` (only the sum of the
+feed-forward terms matters): the initial estimate is ``alpha_i * prior.theta`` and the box Theta is
+scaled by ``alpha_i`` (``alpha_i theta_lo``, ``alpha_i theta_hi``, boundary layer ``alpha_i
+theta_eps``). The grasp box R is ``prior.grasp[i] +- prior.grasp_margin`` with boundary layer
+``DirectGains.r_eps``.
+
+Discrete time
+-------------
+At control step k the agent first advances its estimates over ``[t_{k-1}, t_k]`` by one forward
+Euler step of the update laws evaluated with the measurements and estimates of step k-1 (the
+regressor, ``s`` and ``F_i`` the agent used for its previous command), then commands with the
+new estimates (like :mod:`controllers.indirect`):
+
+- ``projection=True`` (default, :attr:`DirectAdaptiveController.name` ``"direct"``):
+  ``project_theta`` + ``theta_step`` (geodesic step kept inside the enlarged box, J positive
+  definite for any dt) and ``project_box_diag`` + ``box_step_diag`` for r^. The default is the
+  projected law because it uses exactly the parameter knowledge the indirect controller is given
+  (the same box Theta), so the comparison is fair.
+- ``projection=False`` (``"direct-noproj"``; the authors' own code has no box projection):
+  ``spd_geodesic_step`` directly (J stays positive definite, but the estimates are unbounded) and
+  plain Euler for r^. SPEC requires both variants to be reported.
+
+Divergence (no silent NaN)
+--------------------------
+Every update is checked before it is accepted: the rates and the new estimates must be finite;
+(without projection) no single step may be longer than ``divergence_factor`` box widths;
+``J(theta^_i)`` must stay numerically positive definite (``lambda_min > MIN_REL_EIG lambda_max``)
+and every estimate must stay within ``divergence_factor`` box widths of its box (an estimate
+further out is "absurd": e.g. with the default prior and factor 100, a mass share above
+~9600 kg). A rejected update leaves the estimates at their last accepted values,
+:func:`direct_update` returns a non-zero code (:data:`DIVERGENCE_REASONS`) and the agent freezes
+its adaptation for the rest of the episode; the controller's ``diverged`` flag and
+``divergence_reason`` say who, when and why. The commands stay finite, so the run goes on and
+the environment ends the episode if the object is lost; the runner reports a divergence.
+
+Dead band (option, default off): adaptation is frozen while ``|s| < dead_band`` (Euclidean norm
+of the 6-vector, m/s and rad/s mixed, as in the authors' code).
+
+The compiled kernels :func:`direct_update` and :func:`direct_command` are the whole law of one
+agent, pure functions over arrays (callable from other compiled code); the classes only hold
+the arrays. :mod:`controllers.nominal` runs the same kernels with adaptation switched off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from controllers.adaptation import (
+    MIN_REL_EIG,
+    box_step_diag,
+    natural_velocity,
+    project_box_diag,
+    project_theta,
+    spd_geodesic_step,
+    theta_step,
+)
+from controllers.base import Prior, ScriptedPolicy
+from controllers.signals import command_signals, unpack_observation
+from coopmanip_env._jit import njit
+from coopmanip_env.actuation import Y_r
+from coopmanip_env.dynamics import pseudo_inertia, regressor
+from coopmanip_env.so3 import mtv, mv
+
+__all__ = [
+    "DIVERGENCE_REASONS", "GAINS_DIM", "STATE_DIM", "DirectAdaptiveController", "DirectAgent", "DirectGains",
+    "direct_command", "direct_rates", "direct_update", "direct_wrench",
+]
+
+# ---- layout of an agent's state vector s (13,) -------------------------------------------
+THETA = slice(0, 10)
+R_HAT = slice(10, 13)
+STATE_DIM = 13
+
+# ---- layout of the packed gains g (GAINS_DIM,) --------------------------------------------
+G_ALPHA, G_KP, G_KS, G_GAMMA = 0, 1, 2, 3
+G_KD = slice(4, 10)
+G_GR = slice(10, 13)
+G_DEAD, G_PROJ, G_ADAPT, G_DIVF = 13, 14, 15, 16
+GAINS_DIM = 17
+
+#: Return codes of :func:`direct_update` (0 = update accepted or adaptation frozen on purpose).
+DIVERGENCE_REASONS = {
+    1: "adaptation rate non-finite, or (without projection) one step longer than divergence_factor box widths",
+    2: "J(theta^) numerically singular before the step",
+    3: "theta^ became non-finite or J(theta^) numerically singular",
+    4: "theta^ left its box by more than divergence_factor box widths",
+    5: "r^ became non-finite or left its box by more than divergence_factor box widths",
+}
+
+
+def _as_vector(value: Any, size: int, name: str) -> np.ndarray:
+    """Positive finite scalar or ``size`` values -> (size,) float array; ValueError naming the field."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"DirectGains.{name} must be a positive scalar or {size} positive values, got {value!r}") from None
+    if arr.ndim == 0:
+        arr = np.full(size, float(arr))
+    if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"DirectGains.{name} must be a positive scalar or {size} positive values, got {value!r}")
+    return arr
+
+
+@dataclass(frozen=True)
+class DirectGains:
+    """Gains of the direct adaptive controller (the same for every agent).
+
+    k_p [1/s], k_s [1/s]: pose error gains of the reference velocity (K_p = k_p I3,
+        K_sigma = k_s I3, SPEC 4; the same defaults as :class:`controllers.indirect.IndirectGains`).
+    k_d: K_D,i, 6 diagonal entries [N s/m x3, N m s x3] (or a scalar) of *each* agent; the team's
+        damping is sum_i K_D,i.
+    gamma: natural adaptation gain of theta^_i [1/J] (``J(theta_dot) = gamma J B(-Y^T s) J``;
+        D / gamma is an energy in V).
+    gamma_r: Gamma_r, 3 diagonal entries (or a scalar) [m/N] (``r^_dot = Gamma_r Y_r^T s``,
+        ``Y_r^T s = R^T (f x s_w)`` in N rad/s).
+    r_eps: boundary layer [m] of the projection of r^_i onto its box.
+    dead_band: freeze adaptation while |s| < dead_band (>= 0; 0 = off, the default).
+    projection: project theta^ onto the box Theta and r^ onto R (True, "direct") or not
+        (False, "direct-noproj").
+    divergence_factor: an estimate further than this many box widths outside its box is a
+        divergence (see the module docstring); > 0.
+
+    Defaults, for the ~100 kg, 1 m cube of the paper presets (``_paper_base``) with
+    N = 4 and alpha_i = 1/4:
+
+    - ``k_d``: ``alpha_i * 2 [1/s] * (nominal M diagonal)``: 0.25 * 2 * 100 kg = 50 N s/m and
+      0.25 * 2 * 40 kg m^2 (inertia about P across the face) = 20 N m s, so the team's
+      ``M sdot = -K s`` decays at ~2 1/s, the rate N_i = 2 1/s of the indirect controller.
+    - ``gamma = 50``, ``gamma_r = 5``: from a scan on paper-1 (noise on, 100 s). Larger gamma
+      lowers the error only marginally but biases the mass estimate through the noise
+      (the measured velocity enters both Y and s: +1% at 50, +4% at 200, +12% at 500);
+      gamma = 10 gives 2.5 times the position error. gamma_r mostly trades position against
+      orientation error; the individual r^_i are not identifiable (only the team's moment
+      sum_i f_i x r~_i is), so a large gamma_r lets them random-walk inside their box.
+
+    Raises ValueError naming the field.
+    """
+
+    k_p: float = 0.5
+    k_s: float = 0.5
+    k_d: Any = (50.0, 50.0, 50.0, 20.0, 20.0, 20.0)
+    gamma: float = 50.0
+    gamma_r: Any = 5.0
+    r_eps: float = 0.01
+    dead_band: float = 0.0
+    projection: bool = True
+    divergence_factor: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name in ("k_p", "k_s", "gamma", "r_eps", "divergence_factor"):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) or not (np.isfinite(v) and v > 0):
+                raise ValueError(f"DirectGains.{name} must be a positive finite number, got {v!r}")
+        d = self.dead_band
+        if isinstance(d, (bool, np.bool_)) or not isinstance(d, (int, float, np.integer, np.floating)) or not (np.isfinite(d) and d >= 0):
+            raise ValueError(f"DirectGains.dead_band must be a finite number >= 0 (0 = off), got {d!r}")
+        if not isinstance(self.projection, (bool, np.bool_)):
+            raise ValueError(f"DirectGains.projection must be True or False, got {self.projection!r}")
+        object.__setattr__(self, "_k_d", _as_vector(self.k_d, 6, "k_d"))
+        object.__setattr__(self, "_gamma_r", _as_vector(self.gamma_r, 3, "gamma_r"))
+
+    @property
+    def k_d_vector(self) -> np.ndarray:
+        """K_D,i diagonal (6,)."""
+        return self._k_d.copy()  # type: ignore[attr-defined]
+
+    @property
+    def gamma_r_vector(self) -> np.ndarray:
+        """Gamma_r diagonal (3,)."""
+        return self._gamma_r.copy()  # type: ignore[attr-defined]
+
+    def packed(self, alpha: float, adapt: bool = True) -> np.ndarray:
+        """The (GAINS_DIM,) vector the kernels read, for an agent of weight alpha."""
+        g = np.empty(GAINS_DIM)
+        g[G_ALPHA] = alpha
+        g[G_KP] = self.k_p
+        g[G_KS] = self.k_s
+        g[G_GAMMA] = self.gamma
+        g[G_KD] = self._k_d  # type: ignore[attr-defined]
+        g[G_GR] = self._gamma_r  # type: ignore[attr-defined]
+        g[G_DEAD] = self.dead_band
+        g[G_PROJ] = 1.0 if self.projection else 0.0
+        g[G_ADAPT] = 1.0 if adapt else 0.0
+        g[G_DIVF] = self.divergence_factor
+        return g
+
+
+# ---------------------------------------------------------------------------------------------
+# The law of one agent (compiled)
+# ---------------------------------------------------------------------------------------------
+@njit
+def direct_wrench(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> tuple:
+    """The wanted wrench at P and its ingredients for agent state s (13,) at observation obs.
+
+    Returns (F (6,) = Y theta^ - K_D s, sliding variable s (6,), Y (6, 10), R (3, 3)).
+    """
+    p, R, v, w, _pr, _Rr, _vr, _wr, _ar, _alr, _u = unpack_observation(obs)
+    xdot, xdot_r, xddot_r, _pe, _se = command_signals(obs, g[G_KP], g[G_KS])
+    sv = xdot - xdot_r
+    Y = regressor(R, v, w, xddot_r, xdot_r)
+    F = mv(Y, s[THETA]) - g[G_KD] * sv
+    return F, sv, Y, R
+
+
+@njit
+def direct_command(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Commanded wrench u_i_cmd (6,) = H(R, -r^_i) F_i at the grasp point (inertial coordinates)."""
+    F, _sv, _Y, R = direct_wrench(s, obs, g)
+    arm = mv(R, s[R_HAT])
+    u = F.copy()
+    # torque of H(R, -r) F: t - (R r) x f
+    u[3] -= arm[1] * F[2] - arm[2] * F[1]
+    u[4] -= arm[2] * F[0] - arm[0] * F[2]
+    u[5] -= arm[0] * F[1] - arm[1] * F[0]
+    return u
+
+
+@njit
+def _all_finite(x: np.ndarray) -> bool:
+    for k in range(x.shape[0]):
+        if not np.isfinite(x[k]):
+            return False
+    return True
+
+
+@njit
+def _j_well_conditioned(theta: np.ndarray) -> bool:
+    """J(theta) numerically positive definite: lambda_min > MIN_REL_EIG * lambda_max."""
+    wj = np.linalg.eigvalsh(pseudo_inertia(theta))
+    return wj[0] > MIN_REL_EIG * wj[3]
+
+
+@njit
+def _within(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, f: float) -> bool:
+    """x inside [lo - f (hi - lo), hi + f (hi - lo)] coordinate-wise."""
+    for k in range(x.shape[0]):
+        width = hi[k] - lo[k]
+        if x[k] < lo[k] - f * width or x[k] > hi[k] + f * width:
+            return False
+    return True
+
+
+@njit
+def _step_ratio(rate: np.ndarray, dt: float, lo: np.ndarray, hi: np.ndarray, f: float) -> float:
+    """max_k |dt rate_k| / (f (hi_k - lo_k)): > 1 when one step would exceed the divergence bounds."""
+    r = 0.0
+    for k in range(rate.shape[0]):
+        r = max(r, abs(dt * rate[k]) / (f * (hi[k] - lo[k])))
+    return r
+
+
+@njit
+def direct_rates(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> tuple:
+    """Unprojected adaptation rates at (s, obs): (theta^_dot (10,) = -gamma g^-1 Y^T s,
+    r^_dot (3,) = Gamma_r Y_r(R, F)^T s, |s|)."""
+    F, sv, Y, R = direct_wrench(s, obs, g)
+    th_dot = natural_velocity(s[THETA], -mtv(Y, sv), g[G_GAMMA])
+    r_dot = g[G_GR] * mtv(Y_r(R, F), sv)
+    return th_dot, r_dot, np.sqrt(np.sum(sv * sv))
+
+
+@njit
+def direct_update(
+    s: np.ndarray, obs_prev: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray, dt: float,
+) -> int:
+    """Advance agent state s (13,) = [theta^_i, r^_i] in place over one control period dt [s].
+
+    obs_prev (OBS_DIM,): the agent's observation at t_{k-1} (the one its previous command was
+    computed from); g: packed gains; lo, hi, eps (13,): boxes of [theta, r] (theta's already
+    scaled by alpha_i). Forward Euler over the period; geodesic step for theta^.
+
+    Returns 0 if the update was accepted (or adaptation is off / inside the dead band), else a
+    code of :data:`DIVERGENCE_REASONS`; s is then left unchanged.
+    """
+    if g[G_ADAPT] == 0.0:
+        return 0
+    th_dot, r_dot, s_norm = direct_rates(s, obs_prev, g)
+    if s_norm < g[G_DEAD]:
+        return 0
+    if not (_all_finite(th_dot) and _all_finite(r_dot)):
+        return 1
+    theta = s[THETA].copy()
+    r = s[R_HAT].copy()
+    tlo, thi, teps = lo[0:10], hi[0:10], eps[0:10]
+    rlo, rhi, reps = lo[10:13], hi[10:13], eps[10:13]
+    f = g[G_DIVF]
+    if g[G_PROJ] != 0.0:
+        # the box bounds the estimate whatever the rate; only shorten absurd rates (a step of more
+        # than divergence_factor box widths) so the geodesic's linear algebra cannot overflow.
+        # Positive scaling commutes with the projection, and it is inactive for any sane rate.
+        scale = _step_ratio(th_dot, dt, tlo, thi, f)
+        if scale > 1.0:
+            th_dot = th_dot / scale
+        th_new = theta_step(theta, project_theta(theta, th_dot, tlo, thi, teps), dt, tlo, thi, teps)
+        r_new = box_step_diag(r, project_box_diag(r, r_dot, rlo, rhi, reps), dt, rlo, rhi, reps)
+    else:
+        # unprojected: a single step longer than the divergence bounds is itself a divergence
+        # (refused before any linear algebra, which it could overflow)
+        if _step_ratio(th_dot, dt, tlo, thi, f) > 1.0 or _step_ratio(r_dot, dt, rlo, rhi, f) > 1.0:
+            return 1
+        if not _j_well_conditioned(theta):
+            return 2
+        th_new = spd_geodesic_step(theta, th_dot, dt)
+        r_new = r + dt * r_dot
+    # theta_step only accepts well-conditioned candidates; the unprojected step must be checked
+    if not _all_finite(th_new) or (g[G_PROJ] == 0.0 and not _j_well_conditioned(th_new)):
+        return 3
+    if not _within(th_new, tlo, thi, f):
+        return 4
+    if not (_all_finite(r_new) and _within(r_new, rlo, rhi, f)):
+        return 5
+    s[THETA] = th_new
+    s[R_HAT] = r_new
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Python shells
+# ---------------------------------------------------------------------------------------------
+class DirectAgent:
+    """One robot's part of the direct controller: its estimates theta^_i and r^_i.
+
+    ``adapt=False`` freezes the estimates at their initial values (the nominal controller).
+    """
+
+    def __init__(self, index: int, prior: Prior, gains: DirectGains, dt: float, adapt: bool = True) -> None:
+        self.index = index
+        self.dt = float(dt)
+        alpha = float(prior.alpha[index])
+        self.alpha = alpha
+        self.adapt = bool(adapt)
+        self.gains = gains.packed(alpha, adapt)
+        r0 = np.asarray(prior.grasp[index], dtype=float)
+        m = prior.grasp_margin
+        self.lo = np.concatenate([alpha * prior.theta_lo, r0 - m])
+        self.hi = np.concatenate([alpha * prior.theta_hi, r0 + m])
+        self.eps = np.concatenate([alpha * prior.theta_eps, np.full(3, gains.r_eps)])
+        self._theta0 = alpha * np.asarray(prior.theta, dtype=float)
+        self._r0 = r0.copy()
+        self.s = np.zeros(STATE_DIM)
+        self._obs_prev: np.ndarray | None = None
+        self.diverged = False
+        self.divergence_code = 0
+        self.divergence_time: float | None = None
+        self.divergence_reason: str | None = None
+
+    @property
+    def theta_hat(self) -> np.ndarray:
+        """View (10,) of the estimate of this agent's share alpha_i theta."""
+        return self.s[THETA]
+
+    @property
+    def r_hat(self) -> np.ndarray:
+        """View (3,) of the grasp point estimate [m, P coordinates]."""
+        return self.s[R_HAT]
+
+    def reset(self, obs: np.ndarray | None = None) -> None:
+        self.s[THETA] = self._theta0
+        self.s[R_HAT] = self._r0
+        self._obs_prev = None
+        self.diverged = False
+        self.divergence_code = 0
+        self.divergence_time = None
+        self.divergence_reason = None
+
+    def update(self, obs: np.ndarray) -> int:
+        """Advance the estimates to the time of ``obs``; returns the kernel's code (0 = fine)."""
+        code = 0
+        if self._obs_prev is not None and self.adapt and not self.diverged:
+            code = direct_update(self.s, self._obs_prev, self.gains, self.lo, self.hi, self.eps, self.dt)
+            if code != 0:
+                self.diverged = True
+                self.divergence_code = code
+                self.divergence_time = float(obs[0])
+                self.divergence_reason = (
+                    f"agent {self.index} at t = {self.divergence_time:.3f} s: {DIVERGENCE_REASONS.get(code, 'unknown')}; "
+                    f"adaptation frozen at the last accepted estimate (m^ = {self.s[0]:.4g} kg, r^ = {np.round(self.s[R_HAT], 4).tolist()} m)"
+                )
+        self._obs_prev = np.array(obs, dtype=np.float64)
+        return code
+
+    def command(self, obs: np.ndarray) -> np.ndarray:
+        """The commanded wrench at the grasp point."""
+        return direct_command(self.s, obs, self.gains)
+
+
+class DirectAdaptiveController(ScriptedPolicy):
+    """The direct adaptive baseline of ref. [8] (SPEC 6) over the PettingZoo dicts.
+
+    ``name`` is ``"direct"`` with projection (default) and ``"direct-noproj"`` without.
+    ``diverged`` / ``divergence_reason``: set if any agent's update was rejected (see the module
+    docstring); the agents' estimates are ``team[i].theta_hat`` and ``team[i].r_hat``.
+    """
+
+    name = "direct"
+    _adapt = True
+
+    def __init__(self, agents: Sequence[str], dt: float, prior: Prior, gains: DirectGains | None = None) -> None:
+        super().__init__(agents, dt, prior)
+        if gains is not None and not isinstance(gains, DirectGains):
+            raise ValueError(f"gains must be a DirectGains, got {type(gains).__name__}")
+        self.gains = gains if gains is not None else DirectGains()
+        if self._adapt:
+            self.name = "direct" if self.gains.projection else "direct-noproj"
+        self.team = [DirectAgent(i, prior, self.gains, self.dt, adapt=self._adapt) for i in range(len(self.agents))]
+
+    @property
+    def diverged(self) -> bool:
+        return any(a.diverged for a in self.team)
+
+    @property
+    def divergence_reason(self) -> str | None:
+        """The reason of the first agent (in time) whose estimates diverged, or None."""
+        bad = [a for a in self.team if a.diverged]
+        if not bad:
+            return None
+        return min(bad, key=lambda a: (a.divergence_time, a.index)).divergence_reason
+
+    def reset(self, observations: dict, infos: dict | None = None) -> None:
+        obs = self._stack(observations)
+        for agent, o in zip(self.team, obs):
+            agent.reset(o)
+
+    def __call__(self, observations: dict) -> dict:
+        obs = self._stack(observations)
+        out = {}
+        for name, agent, o in zip(self.agents, self.team, obs):
+            agent.update(o)
+            out[name] = agent.command(o)
+        return out

@@ -1,0 +1,442 @@
+"""Tests of the direct adaptive baseline (controllers/direct.py, SPEC 6).
+
+The true parameters (``env.config.theta``, ``env.config.grasp_array``) are read *by the tests*
+only, to evaluate the Lyapunov function and the estimation errors; the controller is built from
+the environment's public face and a Prior.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+import coopmanip_env
+from controllers.adaptation import bregman_divergence
+from controllers.base import Prior, default_prior
+from controllers.direct import (
+    DIVERGENCE_REASONS,
+    G_ADAPT,
+    R_HAT,
+    STATE_DIM,
+    THETA,
+    DirectAdaptiveController,
+    DirectAgent,
+    DirectGains,
+    direct_command,
+    direct_update,
+    direct_wrench,
+)
+from controllers.signals import command_signals
+from coopmanip_env import FaultEvent
+from coopmanip_env.actuation import grasp_map
+from coopmanip_env.dynamics import mass_matrix, pseudo_inertia, regressor
+from coopmanip_env.observation import OBS
+
+EARLY_FAULTS = (FaultEvent(10.0, 1, 0.3), FaultEvent(10.0, 3, (0.3, 0.5, 1, 0.3, 0.5, 1)))
+
+
+def make(scenario: str = "paper-1", gains: DirectGains | None = None, prior: Prior | None = None, seed: int = 0, **overrides):
+    env = coopmanip_env.parallel_env(scenario, **overrides)
+    ctl = DirectAdaptiveController.from_env(env, prior=prior, gains=gains)
+    obs, infos = env.reset(seed=seed)
+    ctl.reset(obs, infos)
+    return env, ctl, obs
+
+
+def episode(env, ctl, obs, each=None, stop=None):
+    """Run until the episode ends (or ``stop(ctl, infos)`` is true); ``each(obs, infos)`` after every step.
+
+    Returns (last infos of agent_0, number of steps)."""
+    k = 0
+    info = {}
+    while env.agents:
+        obs, _r, _te, _tr, infos = env.step(ctl(obs))
+        info = infos["agent_0"]
+        k += 1
+        if each is not None:
+            each(obs, infos)
+        if stop is not None and stop(ctl, infos):
+            break
+    return info, k
+
+
+# ------------------------------------------------------------------------------------------
+# The kernels
+# ------------------------------------------------------------------------------------------
+def test_command_is_grasp_compensated_wrench_of_spec6():
+    """u_i_cmd = H(R, -r^_i) F_i with F_i = Y(x, xdot, xddot_r, xdot_r) theta^_i - K_D s (numpy reference)."""
+    env, ctl, obs = make(sensor_noise_std=1e-3, initial_pose_offset=(0.02, -0.01, 0.01, 0.01, 0.02, -0.03), initial_twist=(0.01, 0, 0.02, 0, 0.01, 0.03))
+    obs, *_ = env.step(ctl(obs))
+    g = DirectGains()
+    for agent, name in zip(ctl.team, ctl.agents):
+        o = obs[name]
+        R = OBS.get(o, "R").copy()
+        v, w = OBS.get(o, "v"), OBS.get(o, "w")
+        xdot, xr, xddr, _, _ = command_signals(o, g.k_p, g.k_s)
+        s = xdot - xr
+        F = regressor(R, v.copy(), w.copy(), xddr, xr) @ agent.theta_hat - g.k_d_vector * s
+        u_ref = grasp_map(R, -agent.r_hat.copy()) @ F
+        np.testing.assert_allclose(agent.command(o), u_ref, rtol=1e-12, atol=1e-12)
+        F_k, s_k, _, _ = direct_wrench(agent.s, o, agent.gains)
+        np.testing.assert_allclose(F_k, F, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(s_k, s, rtol=1e-12, atol=1e-12)
+
+
+def test_exact_parameters_reproduce_the_inverse_dynamics():
+    """With theta^_i = alpha_i theta and r^_i = r_i the team delivers M xddot_r + C xdot_r - K s at P."""
+    env, ctl, obs = make(sensor_noise_std=0.0, initial_pose_offset=(0.03, 0.0, -0.02, 0.0, 0.02, 0.05), initial_twist=(0.02, -0.01, 0, 0.01, 0, 0.05))
+    theta, grasp = env.config.theta, env.config.grasp_array
+    for i, a in enumerate(ctl.team):
+        a.s[THETA] = ctl.prior.alpha[i] * theta
+        a.s[R_HAT] = grasp[i]
+    o = obs["agent_0"]
+    R = OBS.get(o, "R").copy()
+    tau = sum(grasp_map(R, grasp[i]) @ a.command(obs[n]) for i, (a, n) in enumerate(zip(ctl.team, ctl.agents)))
+    xdot, xr, xddr, _, _ = command_signals(o, ctl.gains.k_p, ctl.gains.k_s)
+    Y = regressor(R, OBS.get(o, "v").copy(), OBS.get(o, "w").copy(), xddr, xr)
+    expected = Y @ theta - 4 * ctl.gains.k_d_vector * (xdot - xr)
+    np.testing.assert_allclose(tau, expected, rtol=1e-10, atol=1e-10)
+
+
+def test_kernels_are_callable_from_compiled_code():
+    """A batched runner calls the kernels inside its own compiled loop."""
+
+    @numba.njit
+    def loop(s, obs, g, lo, hi, eps, dt, n):
+        u = np.zeros(6)
+        code = 0
+        for _ in range(n):
+            code += direct_update(s, obs, g, lo, hi, eps, dt)
+            u = direct_command(s, obs, g)
+        return u, code
+
+    env, ctl, obs = make(sensor_noise_std=1e-3)
+    obs, *_ = env.step(ctl(obs))
+    a = ctl.team[1]
+    o = obs["agent_1"]
+    s_jit = a.s.copy()
+    u, code = loop(s_jit, o, a.gains, a.lo, a.hi, a.eps, ctl.dt, 3)
+    s_py = a.s.copy()
+    for _ in range(3):
+        assert direct_update(s_py, o, a.gains, a.lo, a.hi, a.eps, ctl.dt) == 0
+    assert code == 0
+    np.testing.assert_array_equal(s_jit, s_py)
+    np.testing.assert_array_equal(u, direct_command(s_py, o, a.gains))
+
+
+# ------------------------------------------------------------------------------------------
+# (a) The Lyapunov function of SPEC 6
+# ------------------------------------------------------------------------------------------
+def _lyapunov_run(dt: float, T: float = 10.0):
+    """Noise off, no saturation, paper-1, a large initial error; projection off.
+
+    Returns (V terms (n, 3) = [1/2 s^T M s, sum D/gamma, sum 1/2 r~^T Gamma_r^-1 r~],
+    V_theta with the other argument order (n,), integral of s^T K s (n,))."""
+    gains = DirectGains(projection=False)
+    prior = default_prior(4, mass=60.0)  # far from the 100 kg truth: large parameter terms
+    env, ctl, obs = make(
+        "paper-1", gains=gains, prior=prior, duration=T, dt=dt, sensor_noise_std=0.0,
+        initial_pose_offset=(0.1, -0.05, 0.05, 0.05, -0.05, 0.1), initial_twist=(0.05, 0.02, 0.0, 0.0, 0.0, 0.05),
+    )
+    theta, grasp = env.config.theta, env.config.grasp_array  # the test may read the truth
+    alpha = ctl.prior.alpha
+    K = 4 * gains.k_d_vector
+    Gr = gains.gamma_r_vector
+    rows, other, quad = [], [], []
+
+    def sample(obs):
+        o = obs["agent_0"]
+        xdot, xr, _, _, _ = command_signals(o, gains.k_p, gains.k_s)
+        s = xdot - xr
+        Vs = 0.5 * s @ mass_matrix(OBS.get(o, "R").copy(), theta) @ s
+        # SPEC's D(alpha_i theta || theta^_i): the estimate theta^_i is the base point, i.e. the
+        # first argument of adaptation.bregman_divergence
+        Vt = sum(bregman_divergence(a.theta_hat.copy(), alpha[i] * theta) for i, a in enumerate(ctl.team)) / gains.gamma
+        Vt_other = sum(bregman_divergence(alpha[i] * theta, a.theta_hat.copy()) for i, a in enumerate(ctl.team)) / gains.gamma
+        Vr = sum(0.5 * np.sum((a.r_hat - grasp[i]) ** 2 / Gr) for i, a in enumerate(ctl.team))
+        rows.append((Vs, Vt, Vr))
+        other.append(Vt_other)
+        quad.append(s @ (K * s))
+
+    # the estimates at t_k are those after the update of step k: evaluate V after ctl(obs)
+    actions = ctl(obs)
+    sample(obs)
+    while env.agents:
+        obs, *_ = env.step(actions)
+        actions = ctl(obs)
+        sample(obs)
+    assert not ctl.diverged
+    q = np.array(quad)
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (q[1:] + q[:-1]) * dt)])
+    return np.array(rows), np.array(other), integral
+
+
+def test_lyapunov_derivative_is_minus_s_K_s():
+    """V(t) - V(0) = -int s^T (sum_i K_D,i) s dt, up to a discretisation error of first order in dt."""
+    res = {}
+    for dt in (0.004, 0.002):
+        V, V_other, integral = _lyapunov_run(dt)
+        total = V.sum(axis=1)
+        resid = total - total[0] + integral
+        total_other = V[:, 0] + V_other + V[:, 2]
+        resid_other = total_other - total_other[0] + integral
+        res[dt] = (np.abs(resid).max(), np.abs(resid_other).max(), V)
+        print(
+            f"dt={dt}: V(0)={total[0]:.4f} (s {V[0, 0]:.4f}, theta {V[0, 1]:.4f}, r {V[0, 2]:.5f}), "
+            f"dV = {np.round(V[-1] - V[0], 5)}, int s'Ks = {integral[-1]:.5f}, "
+            f"max|V(t)-V(0)-int Vdot| = {res[dt][0]:.2e} (other Bregman argument order: {res[dt][1]:.2e})"
+        )
+    e4, e2 = res[0.004][0], res[0.002][0]
+    V = res[0.002][2]
+    V0 = V[0].sum()
+    # small against V(0) and against the parameter terms' own variation (non-trivial cancellation)
+    assert e2 < 5e-3 * V0
+    param_swing = np.ptp(V[:, 1]) + np.ptp(V[:, 2])
+    assert param_swing > 10 * e2
+    # first order in dt: halving dt halves the residual (it is discretisation error, not a wrong law)
+    assert 1.6 < e4 / e2 < 2.5
+    # SPEC's D(alpha_i theta || theta^_i) has the estimate as base point; the other order does not cancel
+    assert res[0.002][1] > 3 * e2
+
+
+# ------------------------------------------------------------------------------------------
+# (b) Convergence, boundedness, consistency with projection
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "scenario, overrides",
+    [
+        ("paper-1", dict(initial_pose_offset=(0.05, -0.03, 0.02, 0.02, -0.03, 0.05))),
+        ("paper-2", dict(faults=EARLY_FAULTS)),
+        ("paper-3", dict(faults=EARLY_FAULTS)),
+    ],
+)
+def test_projected_estimates_stay_consistent_and_in_box(scenario, overrides):
+    env, ctl, obs = make(scenario, duration=30.0, sensor_noise_std=0.0, **overrides)
+    err = []
+    worst = {"eig": np.inf, "box": -np.inf, "r": -np.inf}
+
+    def each(obs, infos):
+        err.append(infos["agent_0"]["position_error"])
+        for a in ctl.team:
+            th = a.theta_hat
+            worst["eig"] = min(worst["eig"], np.linalg.eigvalsh(pseudo_inertia(th.copy()))[0])
+            # distance outside the eps-enlarged box, in units of eps (<= 0 inside)
+            out = np.maximum((th - a.hi[:10] - a.eps[:10]) / a.eps[:10], (a.lo[:10] - a.eps[:10] - th) / a.eps[:10])
+            worst["box"] = max(worst["box"], out.max())
+            r = a.r_hat
+            worst["r"] = max(worst["r"], np.max(np.maximum(r - a.hi[10:] - a.eps[10:], a.lo[10:] - a.eps[10:] - r)))
+
+    info, n = episode(env, ctl, obs, each)
+    err = np.array(err)
+    m_hat = sum(a.theta_hat[0] for a in ctl.team)
+    print(f"{scenario}: {n} steps, termination: {info.get('termination_reason')}, min eig J {worst['eig']:.3g}, "
+          f"box violation {worst['box']:.3g} eps, mean |p~| last 5 s {1e3 * err[-500:].mean():.3f} mm, m^ = {m_hat:.1f} kg")
+    assert not ctl.diverged
+    assert worst["eig"] > 0.0
+    assert worst["box"] <= 1e-9
+    assert worst["r"] <= 1e-12
+    if scenario != "paper-3":  # paper-3: only the invariants (the object may be lost, see test (d) and the report)
+        assert "termination_reason" not in info
+        assert err[-500:].mean() < 3e-3
+        if scenario == "paper-1":  # from a 5 cm initial offset
+            assert err[-500:].mean() < 0.05 * err[:50].max()
+
+
+def test_estimates_stay_bounded_with_noise():
+    """paper-1 with sensor noise, 30 s: estimates finite, mass share inside its box, tracking error small."""
+    env, ctl, obs = make("paper-1", duration=30.0)
+    err = []
+    info, _ = episode(env, ctl, obs, lambda o, i: err.append(i["agent_0"]["position_error"]))
+    assert "termination_reason" not in info and not ctl.diverged
+    for a in ctl.team:
+        assert np.all(np.isfinite(a.s))
+        assert a.lo[0] - a.eps[0] <= a.theta_hat[0] <= a.hi[0] + a.eps[0]
+    assert np.mean(err[-1000:]) < 3e-3
+
+
+# ------------------------------------------------------------------------------------------
+# (c) The prior, and nothing but the public face
+# ------------------------------------------------------------------------------------------
+def test_prior_different_from_truth():
+    prior = default_prior(4, mass=130.0, grasp_margin=0.08)
+    env, ctl, obs = make("paper-1", prior=prior, duration=40.0, sensor_noise_std=0.0)
+    theta = env.config.theta
+    assert not np.allclose(prior.theta, theta) and not np.allclose(prior.grasp, env.config.grasp_array)
+    for i, a in enumerate(ctl.team):
+        np.testing.assert_allclose(a.theta_hat, prior.alpha[i] * prior.theta)
+        np.testing.assert_allclose(a.r_hat, prior.grasp[i])
+        np.testing.assert_allclose(a.lo[:10], prior.alpha[i] * prior.theta_lo)
+        np.testing.assert_allclose(a.hi[10:], prior.grasp[i] + 0.08)
+    err = []
+    info, _ = episode(env, ctl, obs, lambda o, i: err.append(i["agent_0"]["position_error"]))
+    m_hat = sum(a.theta_hat[0] for a in ctl.team)
+    print(f"prior mass 130 kg -> m^ = {m_hat:.2f} kg (truth {theta[0]}), mean |p~| last 10 s {1e3 * np.mean(err[-1000:]):.3f} mm")
+    assert "termination_reason" not in info
+    assert abs(m_hat - theta[0]) < 0.5 * abs(prior.theta[0] - theta[0])
+    assert np.mean(err[-1000:]) < 3e-3
+
+
+class PublicFace:
+    """Exposes only what a controller may read: agent names, spaces and the control period."""
+
+    def __init__(self, env):
+        self.possible_agents = list(env.possible_agents)
+        self._act = {a: env.action_space(a) for a in env.possible_agents}
+        self._obs = {a: env.observation_space(a) for a in env.possible_agents}
+        self.dt = env.dt
+
+    def action_space(self, agent):
+        return self._act[agent]
+
+    def observation_space(self, agent):
+        return self._obs[agent]
+
+
+def test_built_from_public_face_only():
+    env = coopmanip_env.parallel_env("paper-3", duration=3.0)
+    face = PublicFace(env)
+    assert not hasattr(face, "config")
+    a = DirectAdaptiveController.from_env(face)
+    b = DirectAdaptiveController.from_env(env)
+    obs, infos = env.reset(seed=3)
+    a.reset(obs, infos)
+    b.reset(obs, infos)
+    while env.agents:
+        ua, ub = a(obs), b(obs)
+        for name in ua:
+            np.testing.assert_array_equal(ua[name], ub[name])
+        obs, *_ = env.step(ua)
+    for x, y in zip(a.team, b.team):
+        np.testing.assert_array_equal(x.s, y.s)
+
+
+def test_from_env_rejects_normalized_actions():
+    env = coopmanip_env.parallel_env("paper-1", action_mode="normalized")
+    with pytest.raises(ValueError, match="raw"):
+        DirectAdaptiveController.from_env(env)
+
+
+# ------------------------------------------------------------------------------------------
+# (d) Without projection, under saturation
+# ------------------------------------------------------------------------------------------
+def test_no_projection_under_saturation_winds_up():
+    """paper-3, fault moved to 10 s: the unprojected law diverges or its estimates run away.
+
+    Observed with the defaults (report): the mass estimate climbs from ~100 kg to thousands of kg
+    within ~10 s of the fault, agent 0's update is rejected as absurd (``diverged``), and the
+    object is lost later (termination)."""
+    env, ctl, obs = make("paper-3", gains=DirectGains(projection=False), duration=60.0, faults=EARLY_FAULTS)
+    assert ctl.name == "direct-noproj"
+    m_max = [0.0]
+
+    def each(obs, infos):
+        m_max[0] = max(m_max[0], sum(a.theta_hat[0] for a in ctl.team))
+
+    info, n = episode(env, ctl, obs, each, stop=lambda c, i: c.diverged)
+    reason = info.get("termination_reason")
+    print(f"direct-noproj, paper-3 (fault at 10 s): t = {n * env.dt:.2f} s, max m^ = {m_max[0]:.1f} kg, "
+          f"diverged: {ctl.divergence_reason}, termination: {reason}")
+    for a in ctl.team:
+        assert np.all(np.isfinite(a.s))  # the last accepted estimates, never NaN
+    assert ctl.diverged or reason is not None or m_max[0] > 10 * env.config.theta[0]
+    if ctl.diverged:
+        assert ctl.divergence_reason and "agent" in ctl.divergence_reason
+        # the controller still commands finite wrenches after a divergence
+        u = ctl(obs)
+        assert all(np.all(np.isfinite(x)) for x in u.values())
+
+
+def test_rejected_update_keeps_last_estimate_and_flags():
+    """An absurd update is refused inside the kernel: s unchanged, non-zero code, agent frozen."""
+    prior = default_prior(4)
+    agent = DirectAgent(0, prior, DirectGains(projection=False, gamma=1e12), dt=0.01)
+    env = coopmanip_env.parallel_env("paper-1", sensor_noise_std=0.0, initial_twist=(0.5, 0, 0, 0, 0, 0.5))
+    obs, _ = env.reset(seed=0)
+    agent.reset(obs["agent_0"])
+    s0 = agent.s.copy()
+    assert agent.update(obs["agent_0"]) == 0  # first call only stores the observation
+    code = agent.update(obs["agent_0"])
+    assert code in DIVERGENCE_REASONS
+    np.testing.assert_array_equal(agent.s, s0)
+    assert agent.diverged and DIVERGENCE_REASONS[code] in agent.divergence_reason
+    assert agent.update(obs["agent_0"]) == 0  # frozen afterwards
+    np.testing.assert_array_equal(agent.s, s0)
+    assert np.all(np.isfinite(agent.command(obs["agent_0"])))
+    agent.reset(obs["agent_0"])
+    assert not agent.diverged
+
+
+@pytest.mark.parametrize("projection", [True, False])
+@pytest.mark.parametrize("gamma", [1e6, 1e300])
+def test_absurd_rates_never_raise(projection, gamma):
+    """However large the rate, the kernel neither raises nor leaves the box (projected) / reports it (unprojected)."""
+    prior = default_prior(4)
+    agent = DirectAgent(2, prior, DirectGains(projection=projection, gamma=gamma, gamma_r=gamma), dt=0.01)
+    env = coopmanip_env.parallel_env("paper-1", sensor_noise_std=0.0, initial_twist=(3.0, -2.0, 1.0, 1.0, 2.0, -3.0))
+    obs, _ = env.reset(seed=0)
+    o = obs["agent_2"]
+    s = agent.s
+    agent.reset(o)
+    s0 = s.copy()
+    code = direct_update(s, o, agent.gains, agent.lo, agent.hi, agent.eps, 0.01)
+    if code != 0:
+        assert code == 1  # non-finite rate (both variants) or an absurd unprojected step
+        np.testing.assert_array_equal(s, s0)
+    else:  # projected: the step is taken and stays inside the enlarged box, J positive definite
+        assert projection
+        assert np.all(s[:10] >= agent.lo[:10] - agent.eps[:10]) and np.all(s[:10] <= agent.hi[:10] + agent.eps[:10])
+        assert np.linalg.eigvalsh(pseudo_inertia(s[:10].copy()))[0] > 0
+    if not projection:
+        assert code == 1
+
+
+def test_dead_band_freezes_adaptation():
+    env, ctl, obs = make("paper-1", gains=DirectGains(dead_band=10.0), duration=1.0)
+    s0 = [a.s.copy() for a in ctl.team]
+    episode(env, ctl, obs)
+    for a, s in zip(ctl.team, s0):
+        np.testing.assert_array_equal(a.s, s)
+    env, ctl, obs = make("paper-1", gains=DirectGains(dead_band=0.0), duration=1.0)
+    s0 = [a.s.copy() for a in ctl.team]
+    episode(env, ctl, obs)
+    assert any(not np.array_equal(a.s, s) for a, s in zip(ctl.team, s0))
+
+
+def test_adaptation_flag_off_is_a_no_op():
+    env, ctl, obs = make("paper-1", duration=0.05)
+    a = ctl.team[0]
+    g = a.gains.copy()
+    g[G_ADAPT] = 0.0
+    s = a.s.copy()
+    assert direct_update(s, obs["agent_0"], g, a.lo, a.hi, a.eps, 0.01) == 0
+    np.testing.assert_array_equal(s, a.s)
+    assert s.shape == (STATE_DIM,)
+
+
+# ------------------------------------------------------------------------------------------
+# (e) Gains validation
+# ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("k_p", 0.0), ("k_p", -1.0), ("k_s", np.nan), ("k_d", -1.0), ("k_d", (1.0, 2.0)), ("k_d", (1, 1, 1, 1, 1, 0)),
+        ("gamma", 0.0), ("gamma", np.inf), ("gamma_r", (1.0, 1.0)), ("gamma_r", -0.1), ("gamma_r", "fast"),
+        ("r_eps", 0.0), ("dead_band", -0.1), ("dead_band", np.nan), ("projection", "yes"), ("divergence_factor", 0.0),
+        ("k_p", True),
+    ],
+)
+def test_bad_gains_raise_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=rf"DirectGains\.{field}\b"):
+        DirectGains(**{field: value})
+
+
+def test_gains_accept_scalars_and_vectors():
+    g = DirectGains(k_d=30.0, gamma_r=(1.0, 2.0, 3.0), projection=False)
+    np.testing.assert_array_equal(g.k_d_vector, np.full(6, 30.0))
+    np.testing.assert_array_equal(g.gamma_r_vector, [1.0, 2.0, 3.0])
+    env = coopmanip_env.parallel_env("paper-1")
+    assert DirectAdaptiveController.from_env(env, gains=g).name == "direct-noproj"
+    assert DirectAdaptiveController.from_env(env).name == "direct"
+    with pytest.raises(ValueError, match="DirectGains"):
+        DirectAdaptiveController.from_env(env, gains=dict(k_p=1.0))
