@@ -150,6 +150,10 @@ def figure_estimation(kept: dict, out: pathlib.Path, scenario: str = "paper-3") 
     for ax, c in zip(axes[:, 0], ctrls):
         res = kept[(scenario, c)]
         err = estimation_errors(res)
+        ref = kept.get(("paper-2", c))
+        if ref is not None and scenario == "paper-3":
+            # the same faults without saturation: what the estimates do when nothing winds up
+            ax.plot(ref.traces["t"], estimation_errors(ref).max(axis=1), color="0.6", lw=2.5, alpha=0.6, label="paper-2 (no saturation)")
         for i in range(err.shape[1]):
             ax.plot(res.traces["t"], err[:, i], label=f"agent {i + 1}", lw=1.2)
         ax.axvline(PAPER_FAULT_TIME, ls="--", color="k", lw=1)
@@ -160,7 +164,7 @@ def figure_estimation(kept: dict, out: pathlib.Path, scenario: str = "paper-3") 
         ax.set_title(title, fontsize=9)
         ax.set_ylabel("estimation error")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8, ncol=4)
+    axes[0, 0].legend(fontsize=8, ncol=5)
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(f"{scenario}: inertial-parameter estimation error (dashed: fault at {PAPER_FAULT_TIME:g} s)", fontsize=10)
     fig.tight_layout()

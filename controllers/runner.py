@@ -16,7 +16,9 @@ from typing import Any
 import numpy as np
 
 from controllers.base import Prior, ScriptedPolicy
+from controllers.direct import DIVERGENCE_REASONS, DirectAdaptiveController, DirectGains, direct_command, direct_update
 from controllers.indirect import IndirectAdaptiveController, IndirectGains, indirect_command, indirect_update
+from controllers.nominal import NominalController
 from coopmanip_env._jit import njit
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.metrics import MetricsRecorder, compute_metrics
@@ -33,6 +35,7 @@ _REASONS = {
     4: "the controller produced a non-finite command",
 }
 KIND_INDIRECT = 0
+KIND_DIRECT = 1  # the direct controller and the nominal one (adaptation off in its gains)
 
 _U = OBS.slices["u"]
 
@@ -54,6 +57,8 @@ class RunResult:
     reason: str | None
     steps: int
     traces: dict = field(default_factory=dict, repr=False)
+    #: the controller's own alarm (direct: an agent's estimates escaped and were frozen)
+    controller_alarm: str | None = None
 
     def record(self) -> dict:
         """One tidy record (JSON-friendly) of this run."""
@@ -70,6 +75,7 @@ class RunResult:
             "max_position_error_mm": m["max_position_error_mm"],
             "diverged": self.diverged,
             "reason": self.reason,
+            "controller_alarm": self.controller_alarm,
             "duration": m["duration"],
             "steps": self.steps,
         }
@@ -81,9 +87,11 @@ def _loop(
     grasp: np.ndarray, ft: np.ndarray, fa: np.ndarray, fl: np.ndarray, next_fault: np.ndarray,
     noise_std: np.ndarray, noise: np.ndarray, traj: np.ndarray, inv_scale2: np.ndarray, obs0: np.ndarray,
     S: np.ndarray, G: np.ndarray, LO: np.ndarray, HI: np.ndarray, EPS: np.ndarray,
-    max_pos: float, max_speed: float,
+    max_pos: float, max_speed: float, frozen: np.ndarray,
     out_perr: np.ndarray, out_serr: np.ndarray, out_cmd: np.ndarray, out_wrench: np.ndarray, out_theta: np.ndarray,
 ) -> tuple:
+    """The episode loop; ``frozen`` (N, 2) int: per agent, the direct controller's alarm code and
+    the step at which it was raised (0 = none). Returns (steps done, termination code)."""
     n_steps = noise.shape[0]
     n = obs0.shape[0]
     obs = obs0.copy()
@@ -107,6 +115,14 @@ def _loop(
                     xi_sum += S[i, 0:6]
             for i in range(n):
                 u_cmd[i] = indirect_command(S[i], obs[i], G[i])
+        else:
+            for i in range(n):
+                if k > 0 and frozen[i, 0] == 0:
+                    code = direct_update(S[i], obs_prev[i], G[i], LO[i], HI[i], EPS[i], dt)
+                    if code != 0:
+                        frozen[i, 0] = code
+                        frozen[i, 1] = k
+                u_cmd[i] = direct_command(S[i], obs[i], G[i])
         for i in range(n):
             for j in range(6):
                 if not np.isfinite(u_cmd[i, j]):
@@ -120,8 +136,9 @@ def _loop(
         out_serr[k] = diag[1]
         out_cmd[k] = u_cmd
         out_wrench[k] = wrench
+        th0 = 6 if kind == KIND_INDIRECT else 0
         for i in range(n):
-            out_theta[k, i] = S[i, 6:16]
+            out_theta[k, i] = S[i, th0 : th0 + 10]
         if status != 0:
             return k + 1, 1
         if diag[0] > max_pos:
@@ -136,6 +153,9 @@ def _loop(
 #: Controllers by name: constructor from (env, prior, gains).
 CONTROLLERS = {
     "indirect": lambda env, prior, gains: IndirectAdaptiveController.from_env(env, prior, gains=gains),
+    "direct": lambda env, prior, gains: DirectAdaptiveController.from_env(env, prior, gains=gains or DirectGains(projection=True)),
+    "direct-noproj": lambda env, prior, gains: DirectAdaptiveController.from_env(env, prior, gains=gains or DirectGains(projection=False)),
+    "nominal": lambda env, prior, gains: NominalController.from_env(env, prior, gains=gains),
 }
 
 
@@ -149,6 +169,8 @@ def make_controller(kind: str, env: Any, prior: Prior | None = None, gains: Any 
 def _kind_code(ctrl: ScriptedPolicy) -> int:
     if isinstance(ctrl, IndirectAdaptiveController):
         return KIND_INDIRECT
+    if isinstance(ctrl, DirectAdaptiveController):
+        return KIND_DIRECT
     raise ValueError(f"no compiled loop for {type(ctrl).__name__}; use simulate_api")
 
 
@@ -191,19 +213,26 @@ def simulate(
     wrench = np.zeros((n_steps, 2, n, 6))
     theta = np.zeros((n_steps, n, 10))
     obs0 = np.stack([obs[a] for a in env.possible_agents])
+    frozen = np.zeros((n, 2), dtype=np.int64)
     steps, code = _loop(
         kind, env._x, env._lam, env._limits, env._mode, cfg.dt, cfg.physics_substeps, env._body, env._grasp,
         env._fault_times, env._fault_agents, env._fault_lams, env._next_fault, env._noise_std, noise,
-        env._traj_params, env._inv_scale2, obs0, S, G, LO, HI, EPS, cfg.max_position_error, cfg.max_speed,
+        env._traj_params, env._inv_scale2, obs0, S, G, LO, HI, EPS, cfg.max_position_error, cfg.max_speed, frozen,
         perr, serr, cmd, wrench, theta,
     )
+    alarm = None
+    raised = [(int(frozen[i, 1]), i) for i in range(n) if frozen[i, 0] != 0]
+    if raised:
+        k, i = min(raised)
+        alarm = (f"agent {i} at t = {k * cfg.dt:.3f} s: {DIVERGENCE_REASONS.get(int(frozen[i, 0]), 'unknown')}; "
+                 "adaptation frozen at the last accepted estimate")
     t = cfg.dt * np.arange(1, steps + 1)
     traces = {
         "t": t, "position_error": perr[:steps], "orientation_error": serr[:steps], "commanded": cmd[:steps],
         "produced": wrench[:steps, 0], "delivered": wrench[:steps, 1], "theta_hat": theta[:steps],
     }
     metrics = compute_metrics(t, perr[:steps], serr[:steps], wrench[:steps, 1], cfg.dt) if steps else {}
-    return RunResult(cfg.name, ctrl.name, seed, metrics, code != 0, _REASONS[code], steps, traces)
+    return RunResult(cfg.name, ctrl.name, seed, metrics, code != 0, _REASONS[code], steps, traces, alarm)
 
 
 def simulate_api(
@@ -235,4 +264,5 @@ def simulate_api(
     traces = dict(arrays)
     if thetas:
         traces["theta_hat"] = np.stack(thetas)
-    return RunResult(env.config.name, ctrl.name, seed, rec.metrics(), reason is not None, reason, steps, traces)
+    alarm = getattr(ctrl, "divergence_reason", None)
+    return RunResult(env.config.name, ctrl.name, seed, rec.metrics(), reason is not None, reason, steps, traces, alarm)

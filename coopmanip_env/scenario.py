@@ -35,8 +35,11 @@ class FaultEvent:
     efficiency: Union[float, Sequence[float]]
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.time, (int, float)) and np.isfinite(self.time) and self.time >= 0):
+        if isinstance(self.time, (bool, np.bool_)) or not (
+            isinstance(self.time, (int, float, np.integer, np.floating)) and np.isfinite(self.time) and self.time >= 0
+        ):
             raise ConfigError(f"FaultEvent.time must be a finite time >= 0 s, got {self.time!r}")
+        object.__setattr__(self, "time", float(self.time))
         if isinstance(self.agent, (bool, np.bool_)) or not isinstance(self.agent, (int, np.integer)) or self.agent < 0:
             raise ConfigError(f"FaultEvent.agent must be a 0-based agent index >= 0, got {self.agent!r}")
         lam = np.broadcast_to(np.asarray(self.efficiency, dtype=float), (6,)) if np.ndim(self.efficiency) == 0 else np.asarray(self.efficiency, dtype=float)
@@ -341,10 +344,10 @@ def _paper_base(name: str) -> ScenarioConfig:
         grasp_points=None,
         grasp_error=0.03,
         sensor_noise_std=1e-3,
-        trajectory=Lemniscate(size=2.35, period=100.0, turns=3.0, ramp_time=20.0, centre_offset=(0.0, 0.0, -0.5 * side)),
+        trajectory=Lemniscate(size=2.0, period=100.0, turns=3.0, ramp_time=20.0, centre_offset=(0.0, 0.0, -0.5 * side)),
         dt=0.01,
         physics_substeps=1,
-        duration=200.0,
+        duration=260.0,
     )
 
 
