@@ -53,9 +53,20 @@ def actuate(u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int) ->
     for i in range(n):
         for j in range(6):
             lim = limit[i, j]
-            if mode == 1:
-                lim = lim / lam[i, j]
             u = u_cmd[i, j]
+            if mode == 1:
+                # clip the delivered wrench itself, so |delivered| <= limit holds exactly (clipping
+                # u at limit / lambda instead can overshoot the limit by one rounding error)
+                d = lam[i, j] * u
+                if d > lim:
+                    d = lim
+                    u = lim / lam[i, j]
+                elif d < -lim:
+                    d = -lim
+                    u = -lim / lam[i, j]
+                produced[i, j] = u
+                delivered[i, j] = d
+                continue
             if u > lim:
                 u = lim
             elif u < -lim:

@@ -351,6 +351,8 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
+        if self._k < 0:  # no state yet (it is all zeros, not a pose)
+            raise EpisodeEndedError("reset() must be called before render()")
         if self._renderer is None:
             from coopmanip_env.render import Renderer
 

@@ -172,7 +172,7 @@ def env_step(
         ns = max(1, int(round(n_sub * h / dt)))
         produced, delivered = actuate(u_cmd, lam, limit, mode)
         xn = integrate(xn, h, ns, body[0], body[1], body[2], body[3], grasp, delivered)
-        wgt = h / dt
+        wgt = h / (t1 - t0)  # weights sum to 1: exactly 1.0 for an undivided period
         for i in range(n):
             for j in range(6):
                 wrench_out[0, i, j] += wgt * produced[i, j]
