@@ -96,13 +96,15 @@ def cube_inertia(mass: float, side: float) -> np.ndarray:
 
 
 def _as_limits(value: Any, n: int, name: str) -> np.ndarray:
-    """None -> inf; scalar -> all; (3,) -> every agent; (N,) -> per agent; (N, 3) -> per agent, per axis."""
+    """None -> inf; scalar -> all; (3,) -> per axis, every agent; (N,) -> per agent (N != 3);
+    (N, 3) -> per agent, per axis. Three values always mean three axes (with N = 3 agents, give
+    per-agent limits as an (N, 3) array)."""
     if value is None:
         return np.full((n, 3), np.inf)
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
         arr = np.full((n, 3), float(arr))
-    elif arr.shape == (3,) and n != 3:
+    elif arr.shape == (3,):
         arr = np.tile(arr, (n, 1))
     elif arr.shape == (n,):
         arr = np.repeat(arr[:, None], 3, axis=1)
@@ -210,7 +212,7 @@ class ScenarioConfig:
                 f"(smallest eigenvalue {eig:.3g}); check mass, com_offset and inertia_com (triangle inequalities)"
             )
         n = int(self.n_agents)
-        if not (np.isfinite(self.grasp_error) and 0 <= self.grasp_error < 0.5 * self.side):
+        if not (isinstance(self.grasp_error, (int, float, np.integer, np.floating)) and np.isfinite(self.grasp_error) and 0 <= self.grasp_error < 0.5 * self.side):
             raise ConfigError(f"grasp_error must lie in [0, side/2) m, got {self.grasp_error!r}")
         if self.grasp_points is None:
             grasp = grasp_points_on_faces(n, self.side, self._geometric_centre())

@@ -242,3 +242,12 @@ def test_default_config_is_valid():
     cfg = ScenarioConfig()
     assert cfg.n_steps == round(cfg.duration / cfg.dt)
     assert is_physically_consistent(cfg.theta)
+
+
+def test_three_limit_values_always_mean_three_axes_even_with_three_agents():
+    from coopmanip_env.scenario import make_scenario
+
+    cfg = make_scenario("paper-1", n_agents=3, faults=(), force_limit=(0.1, 0.2, 0.3))
+    np.testing.assert_array_equal(cfg.limits[:, :3], np.tile([0.1, 0.2, 0.3], (3, 1)))
+    per_agent = make_scenario("paper-1", n_agents=3, faults=(), force_limit=[[0.1] * 3, [0.2] * 3, [0.3] * 3])
+    np.testing.assert_array_equal(per_agent.limits[:, 0], [0.1, 0.2, 0.3])
