@@ -333,6 +333,20 @@ PAPER_FAULT_TIME = 85.0
 
 
 def _paper_base(name: str) -> ScenarioConfig:
+    """The paper's setup with every parameter it leaves open chosen here (SPEC 7).
+
+    - Object: 1 m cube of 100 kg (space-robot scale), centre of mass 2-3 cm off the geometric
+      centre, inertia a homogeneous cube's plus a small asymmetric part (so no principal axis
+      is aligned with P's axes); 4 agents at the centres of the side faces (+x, +y, -x, -y), each
+      3 cm off the centre in a fixed direction (``grasp_error``): nobody knows the exact grasps.
+    - Reference: lemniscate of half-width 2 m, 100 s per lap, 3 object turns per lap, 20 s
+      smooth start from rest; control period 10 ms, RK4 at the same step.
+    - Calibration, on scenario 1 only: the size is the largest for which the healthy team's
+      per-axis force stays below 85 % of scenario 3's 0.5 N limit (peak 0.42 N with the
+      indirect controller, noise off), so that, as the paper says, the limits only bind after
+      the fault; the run length (260 s) then makes scenario 1's force fuel match the paper's
+      (about 118 N^2 s). Scenarios 2 and 3 change only what the paper says they change.
+    """
     mass = 100.0
     side = 1.0
     return ScenarioConfig(
