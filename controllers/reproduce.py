@@ -357,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
         figs.append(figure_estimation(kept, out, "paper-3"))
         for c in args.controller:
             figs.append(figure_wrenches(kept[("paper-3", c)], out))
+    n_runs = len(records)
     if args.sweep:
         recs = run_sweep(controllers=args.controller, progress=not args.no_progress, **overrides)
         write_records(recs, out, "sweep")
@@ -365,7 +366,8 @@ def main(argv: list[str] | None = None) -> int:
         print()
         print(text)
         figs.append(figure_sweep(recs, out))
-    print(f"\n{len(records)} runs in {time.perf_counter() - t0:.1f} s; results in {out}/ (results.json, results.csv, table.txt)")
+        n_runs += len(recs)
+    print(f"\n{n_runs} runs in {time.perf_counter() - t0:.1f} s; results in {out}/ (results.json, results.csv, table.txt)")
     for f in figs:
         print(f"  figure: {f}")
     return 0
