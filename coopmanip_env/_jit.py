@@ -2,18 +2,50 @@
 
 Every piece of mathematics on the simulation or control hot path is a plain Python function
 decorated with :data:`njit`. The compiled function *is* the implementation: tests call it
-directly, there is no separate reference copy. ``cache=True`` stores the machine code beside
-the sources, so only the first import on a machine pays the compile time.
+directly, there is no separate reference copy. ``cache=True`` stores the machine code on disk,
+so only the first import on a machine pays the compile time.
 
-Set ``NUMBA_DISABLE_JIT=1`` to run everything as plain Python (for debugging or coverage).
+Numba's cache checks only the source file of each function, not the files of the functions it
+calls, so an edit to one kernel could leave a stale compiled caller behind. The cache directory
+is therefore keyed by a hash of every source file of the compiled packages: any change starts a
+fresh cache. ``NUMBA_CACHE_DIR`` set by the user wins. Set ``NUMBA_DISABLE_JIT=1`` to run
+everything as plain Python (debugging, coverage).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import pathlib
+
 import numba
+
+_PACKAGES = ("coopmanip_env", "controllers")
+
+
+def _source_key() -> str:
+    root = pathlib.Path(__file__).resolve().parent.parent
+    h = hashlib.sha1()
+    for pkg in _PACKAGES:
+        for f in sorted((root / pkg).glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cache_dir() -> pathlib.Path:
+    """Where this version of the sources keeps its compiled kernels."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return pathlib.Path(os.environ["NUMBA_CACHE_DIR"])
+    base = pathlib.Path(os.environ.get("XDG_CACHE_HOME") or pathlib.Path.home() / ".cache")
+    return base / "coopmanip" / "numba" / _source_key()
+
+
+if not os.environ.get("NUMBA_CACHE_DIR"):
+    numba.config.CACHE_DIR = str(cache_dir())
 
 #: Decorator for hot-path kernels: nopython, cached on disk, no fastmath (bit-for-bit
 #: reproducibility matters more than the last few percent of speed).
 njit = numba.njit(cache=True, nogil=True)
 
-__all__ = ["njit"]
+__all__ = ["njit", "cache_dir"]
