@@ -20,6 +20,14 @@ Agent i, at each control step k (period dt), from its own observation:
        rho^_i_dot    = Proj_R{ -Upsilon_i Y_rho(R, u_i)^T xi~ }
 
    (measurements and ``xi~`` of time t_{k-1}; the leader's message of step k-1).
+   The observer is a stiff linear ODE in xi_i when ``M(theta^_i)`` is nearly singular (an
+   estimate near the edge of the consistent set, e.g. under very large adaptation gains), and
+   forward Euler is then unstable (xi_i grows by a factor ~dt |M^-1 K_obs| per step until it
+   overflows). So the step is forward Euler while ``dt ||M^-1 (C + K_obs)||_inf <=``
+   :data:`MAX_EXPLICIT_OBSERVER_STEP` (every ordinary run: ~0.15 with the default gains, so
+   this is the scheme in use), and otherwise linearly implicit Euler in xi_i with the
+   coefficients of t_{k-1}: ``(M + dt (C + K_obs)) xi_i_dot = Hbar u_i - C xi_i - K_obs (xi_i - alpha_i xdot)``
+   (:func:`observer_step_rate`), stable for any dt. Both are first order.
 2. *Message* ``xi_i(t_k)`` to the leader, which broadcasts the sum.
 3. *Command* ``u_i_cmd = Hbar^-1 [C xi_i + K_obs(xi_i - alpha_i xdot) + M alpha_i xddot_cmd - M N_i z_i]``
    with ``z_i = xi_i - alpha_i xdot_cmd``.
@@ -121,6 +129,41 @@ def observer_rate(s: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray, xd
     return np.linalg.solve(M, rhs)
 
 
+#: Largest ``dt ||M(theta^)^-1 (C + K_obs)||_inf`` for which the observer takes a forward Euler
+#: step; above it the step is linearly implicit (see the module docstring).
+MAX_EXPLICIT_OBSERVER_STEP = 1.0
+
+
+@njit
+def observer_step_rate(
+    s: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray, xdot: np.ndarray, u: np.ndarray, g: np.ndarray, dt: float,
+) -> np.ndarray:
+    """The rate (6,) by which xi_i is advanced over one period dt: ``xi_i <- xi_i + dt * rate``.
+
+    :func:`observer_rate` (forward Euler) unless the observer is stiff for this dt
+    (``dt ||M^-1 (C + K_obs)||_inf > MAX_EXPLICIT_OBSERVER_STEP``); then the linearly implicit
+    Euler rate ``(M + dt (C + K_obs))^-1 (Hbar u - C xi - K_obs (xi - alpha xdot))``.
+    """
+    theta = s[THETA]
+    xi = s[XI]
+    M = mass_matrix(R, theta)
+    C = coriolis_matrix(R, v, w, theta)
+    rhs = mv(Hbar(R, s[LAM], s[RHO]), u) - mv(C, xi) - g[G_KOBS] * (xi - g[G_ALPHA] * xdot)
+    A = C.copy()
+    for j in range(6):
+        A[j, j] += g[G_KOBS][j]
+    Z = np.linalg.solve(M, A)
+    stiff = 0.0
+    for i in range(6):
+        row = 0.0
+        for j in range(6):
+            row += abs(Z[i, j])
+        stiff = max(stiff, row)
+    if dt * stiff <= MAX_EXPLICIT_OBSERVER_STEP:
+        return np.linalg.solve(M, rhs)
+    return np.linalg.solve(M + dt * A, rhs)
+
+
 @njit
 def indirect_update(
     s: np.ndarray, obs_prev: np.ndarray, u: np.ndarray, xi_sum_prev: np.ndarray,
@@ -137,7 +180,7 @@ def indirect_update(
     xdot[0:3] = v
     xdot[3:6] = w
     xi = s[XI].copy()
-    xi_dot = observer_rate(s, R, v, w, xdot, u, g)
+    xi_dot = observer_step_rate(s, R, v, w, xdot, u, g, dt)
     xi_err = xi_sum_prev - xdot
     # inertial parameters: natural gradient, projection, geodesic step (stays consistent)
     b = mtv(regressor(R, v, w, xi_dot, xi), xi_err)

@@ -61,8 +61,10 @@ class RunResult:
     controller_alarm: str | None = None
 
     def record(self) -> dict:
-        """One tidy record (JSON-friendly) of this run."""
-        m = self.metrics
+        """One tidy record (JSON-friendly) of this run (NaN metrics if no step was taken)."""
+        m = dict.fromkeys(("position_error_mm", "orientation_error", "orientation_error_1e3", "fuel_force", "fuel_torque",
+                           "max_position_error_mm", "duration"), float("nan"))
+        m.update(self.metrics)
         return {
             "scenario": self.scenario,
             "controller": self.controller,
@@ -254,6 +256,9 @@ def simulate_api(
     steps = 0
     while env.agents:
         actions = ctrl(obs)
+        if not all(np.all(np.isfinite(a)) for a in actions.values()):
+            reason = _REASONS[4]  # as the compiled loop: a divergence to report, not an ActionError
+            break
         obs, rewards, terms, truncs, infos = env.step(actions)
         rec.record(infos)
         if hasattr(ctrl, "team"):
@@ -265,4 +270,5 @@ def simulate_api(
     if thetas:
         traces["theta_hat"] = np.stack(thetas)
     alarm = getattr(ctrl, "divergence_reason", None)
-    return RunResult(env.config.name, ctrl.name, seed, rec.metrics(), reason is not None, reason, steps, traces, alarm)
+    metrics = rec.metrics() if steps else {}
+    return RunResult(env.config.name, ctrl.name, seed, metrics, reason is not None, reason, steps, traces, alarm)
