@@ -3,10 +3,8 @@
 ``simulate`` runs the plant step and the controller kernels inside one numba loop;
 ``simulate_api`` is ``env.step(policy(obs))`` in Python. They must be the same run, bit for bit.
 
-If the bit-identity test fails right after an edit of a kernel in another module (plant,
-actuation, dynamics, adaptation, indirect, ...), suspect a stale numba cache first: numba does
-not invalidate the cached ``controllers.runner._loop`` when a function it calls changes in
-another file. Delete ``controllers/__pycache__/runner._loop-*`` and rerun.
+(Numba alone would not invalidate the cached ``_loop`` when a kernel it calls changes in another
+file; ``coopmanip_env._jit`` keys the whole cache by a hash of the sources, so that cannot happen.)
 """
 
 from __future__ import annotations
@@ -23,8 +21,7 @@ from coopmanip_env.scenario import FaultEvent
 
 FAULTS = (FaultEvent(5.0, 1, 0.3), FaultEvent(5.0, 3, (0.3, 0.5, 1.0, 0.3, 0.5, 1.0)))
 COMMON_TRACES = ("t", "position_error", "orientation_error", "commanded", "delivered", "theta_hat")
-STALE = ("compiled loop and public API disagree; if a kernel in another module changed, the cached "
-         "controllers.runner._loop may be stale (delete controllers/__pycache__/runner._loop-*)")
+STALE = "compiled loop and public API disagree"
 
 
 def test_compiled_loop_is_bit_identical_to_the_public_api():
