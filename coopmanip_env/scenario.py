@@ -178,7 +178,7 @@ class ScenarioConfig:
     """Weights of |p~|/position_scale, |sigma~|/orientation_scale and the effort term."""
     reward_scales: tuple[float, float] = (0.1, 0.1)
     """position_scale [m] and orientation_scale [-] of the reward."""
-    max_position_error: float = 2.0
+    max_position_error: float = 1.0
     """Termination when |p~| exceeds this [m] (the object is lost)."""
     max_speed: float = 20.0
     """Termination when |v| [m/s] or |w| [rad/s] exceeds this."""

@@ -1,0 +1,108 @@
+"""``coopmanip compare``: every policy against every paper scenario, as a table and plots.
+
+::
+
+    coopmanip compare --episodes 3 --out results/compare
+    coopmanip compare --episodes 1 --duration 60 --policies zero indirect rl --out /tmp/cmp
+
+Runs :func:`baselines.evaluate.evaluate` for each policy (default: zero, nominal, indirect,
+direct, rl) on each scenario (default: paper-1, paper-2, paper-3) with seeds ``seed ..
+seed + K - 1``; prints the markdown table (mean ± std over seeds, each policy's control period)
+and writes to OUT: ``table.md``, ``records.json``, ``summary.json`` and, per scenario,
+``tracking_<scenario>.png`` (position and orientation error against time of every policy,
+first seed, fault times dashed).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.evaluate import evaluate, load_policy, markdown_table, summarize, write_results
+from coopmanip_env.scenario import make_scenario
+
+POLICIES = ("zero", "nominal", "indirect", "direct", "rl")
+SCENARIOS = ("paper-1", "paper-2", "paper-3")
+
+
+def plot_tracking(path: Path, scenario: str, runs: dict[str, Any], **overrides: Any) -> Path:
+    """Position error [mm] and orientation error of each policy's run against time (log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.2), dpi=100, sharex=True)
+    for name, res in runs.items():
+        tr = res.traces
+        t = np.asarray(tr["t"])
+        label = f"{name} ({'diverged' if res.diverged else 'ok'})"
+        axes[0].semilogy(t, np.maximum(1e3 * np.asarray(tr["position_error"]), 1e-4), lw=0.9, label=label)
+        axes[1].semilogy(t, np.maximum(np.asarray(tr["orientation_error"]), 1e-7), lw=0.9, label=label)
+    cfg = make_scenario(scenario, **overrides)
+    for ax in axes:
+        for ev in cfg.faults:
+            ax.axvline(ev.time, color="k", ls="--", lw=0.8)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel("|p~| [mm]")
+    axes[1].set_ylabel("|sigma~| [-]")
+    axes[1].set_xlabel("t [s]")
+    axes[0].set_title(f"{scenario}: tracking error (seed {next(iter(runs.values())).seed if runs else 0})", fontsize=10)
+    axes[0].legend(fontsize=7, ncol=3, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def compare(
+    policies: tuple[str, ...] = POLICIES, scenarios: tuple[str, ...] = SCENARIOS, episodes: int = 1, seed0: int = 0,
+    out: Path | None = None, **overrides: Any,
+) -> tuple[list[dict], list[dict], str]:
+    """(records, summary, markdown table); writes files to ``out`` if given."""
+    loaded = {}
+    for spec in policies:
+        try:
+            loaded[spec] = load_policy(spec)
+        except (ImportError, FileNotFoundError) as exc:
+            print(f"skipping policy {spec!r}: {exc}")
+    records: list[dict] = []
+    for scen in scenarios:
+        runs = {}
+        for spec, pol in loaded.items():
+            recs, results = evaluate(pol, scen, episodes, seed0, keep_traces=True, **overrides)
+            records.extend(recs)
+            runs[recs[0]["policy"]] = results[0]
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            plot_tracking(out / f"tracking_{scen}.png", scen, runs, **overrides)
+    summary = summarize(records)
+    table = markdown_table(summary)
+    if out is not None:
+        write_results(out, records, summary)
+        (out / "table.md").write_text(table + "\n")
+    return records, summary, table
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="coopmanip compare", description="Every policy against every paper scenario: table and plots.")
+    p.add_argument("--episodes", type=int, default=1, help="seeds per (policy, scenario)")
+    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--policies", nargs="+", default=list(POLICIES), help=f"default: {' '.join(POLICIES)} (a model directory works too)")
+    p.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
+    p.add_argument("--duration", type=float, default=None, help="shorten every episode [s] (default: the scenario's, 200 s)")
+    a = p.parse_args(argv)
+    overrides = {"duration": a.duration} if a.duration is not None else {}
+    out = Path(a.out)
+    _, _, table = compare(tuple(a.policies), tuple(a.scenarios), a.episodes, a.seed, out=out, **overrides)
+    print(table)
+    print(f"\ntable, records and plots in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
