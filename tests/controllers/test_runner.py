@@ -67,7 +67,7 @@ def test_simulate_api_accepts_a_controller_instance():
         # 5 cm off the reference with a 1 mm tolerance: lost at the first step
         (dict(initial_pose_offset=(0.05, 0, 0, 0, 0, 0), max_position_error=1e-3), 1, "max_position_error"),
         # a spin that sends the controller wild within a fraction of a second
-        (dict(initial_twist=(5.0, 0, 0, 0, 0, 3.0)), None, "max_speed"),
+        (dict(initial_twist=(5.0, 0, 0, 0, 0, 3.0), max_position_error=100.0), None, "max_speed"),
         # a state so large that the integration overflows
         (dict(initial_twist=(1e200, 0, 0, 0, 0, 0)), 1, "non-finite state"),
         # an angular velocity so large that the very first command overflows (no step is taken)
