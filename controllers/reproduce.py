@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from controllers.runner import CONTROLLERS, RunResult, simulate
+from controllers.runner import CONTROLLERS, RunResult, simulate, simulate_batch
 from coopmanip_env.scenario import PAPER_FAULT_TIME, make_scenario
 
 SCENARIOS = ("paper-1", "paper-2", "paper-3")
@@ -43,6 +43,10 @@ def _progress(total: int, desc: str):
     return tqdm(total=total, desc=desc, unit="run", leave=True)
 
 
+#: Seeds per compiled call of :func:`run_study` (bounds the memory of the kept traces).
+SEED_CHUNK = 8
+
+
 def run_study(
     scenarios: Sequence[str] = SCENARIOS,
     controllers: Sequence[str] = ("indirect", "direct", "direct-noproj"),
@@ -51,21 +55,32 @@ def run_study(
     progress: bool = True,
     **overrides: Any,
 ) -> tuple[list[dict], dict]:
-    """Run every (scenario, controller, seed); returns (records, {(scenario, controller): RunResult of seed 0})."""
+    """Run every (scenario, controller, seed); returns (records, {(scenario, controller): RunResult of seed 0}).
+
+    With several seeds, the seeds of a (scenario, controller) pair run together in compiled
+    batches (:func:`controllers.runner.simulate_batch`, up to :data:`SEED_CHUNK` per call), whose
+    results are those of :func:`controllers.runner.simulate` seed by seed.
+    """
     records: list[dict] = []
     kept: dict = {}
-    jobs = [(s, c, k) for s in scenarios for c in controllers for k in range(seeds)]
-    bar = _progress(len(jobs), "reproduce") if progress else None
-    for scenario, ctrl, seed in jobs:
-        res = simulate(scenario, ctrl, seed=seed, **overrides)
-        rec = res.record()
-        records.append(rec)
-        if seed == 0 and (scenario, ctrl) in keep_traces:
-            kept[(scenario, ctrl)] = res
-        if bar is not None:
-            outcome = "DIVERGED" if rec["diverged"] else "{:.2f} mm".format(rec["position_error_mm"])
-            bar.set_postfix_str(f"{scenario} {ctrl} seed {seed}: {outcome}")
-            bar.update(1)
+    pairs = [(s, c) for s in scenarios for c in controllers]
+    bar = _progress(len(pairs) * seeds, "reproduce") if progress else None
+    for scenario, ctrl in pairs:
+        for first in range(0, seeds, SEED_CHUNK):
+            chunk = list(range(first, min(seeds, first + SEED_CHUNK)))
+            if len(chunk) > 1:
+                results = simulate_batch(scenario, ctrl, seeds=chunk, **overrides)
+            else:
+                results = [simulate(scenario, ctrl, seed=chunk[0], **overrides)]
+            for seed, res in zip(chunk, results):
+                rec = res.record()
+                records.append(rec)
+                if seed == 0 and (scenario, ctrl) in keep_traces:
+                    kept[(scenario, ctrl)] = res
+                if bar is not None:
+                    outcome = "DIVERGED" if rec["diverged"] else "{:.2f} mm".format(rec["position_error_mm"])
+                    bar.set_postfix_str(f"{scenario} {ctrl} seed {seed}: {outcome}")
+                    bar.update(1)
     if bar is not None:
         bar.close()
     return records, kept
@@ -129,17 +144,26 @@ def _plt():
     return plt
 
 
-def estimation_errors(res: RunResult) -> np.ndarray:
+def _save(fig, path: pathlib.Path) -> pathlib.Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
+
+
+def estimation_errors(res: RunResult, theta: np.ndarray | None = None, relative: bool = False) -> np.ndarray:
     """(T, N) norm of each agent's inertial-parameter estimation error, against what its
-    estimate should converge to: theta for the indirect controller, alpha_i theta for the direct
-    one (its agents estimate their share, SPEC 6). The truth is read here, by the evaluation,
-    never by a controller."""
-    cfg = make_scenario(res.scenario)
-    theta = cfg.theta
+    estimate should converge to: theta for the indirect controller, alpha_i theta (= theta/N) for
+    the direct one (its agents estimate their share, SPEC 6); ``relative`` divides by that
+    target's norm. ``theta`` defaults to the preset's truth: the truth is read here, by the
+    evaluation, never by a controller."""
+    theta = make_scenario(res.scenario).theta if theta is None else theta
     th = res.traces["theta_hat"]
-    n = th.shape[1]
-    target = theta if res.controller == "indirect" else theta / n
-    return np.linalg.norm(th - target[None, None, :], axis=2)
+    if th.shape[0] == 0:
+        return np.zeros((0, 0))
+    target = theta if res.controller == "indirect" else theta / th.shape[1]
+    err = np.linalg.norm(th - target[None, None, :], axis=2)
+    return err / np.linalg.norm(target) if relative else err
 
 
 def figure_estimation(kept: dict, out: pathlib.Path, scenario: str = "paper-3") -> pathlib.Path:
@@ -167,11 +191,7 @@ def figure_estimation(kept: dict, out: pathlib.Path, scenario: str = "paper-3") 
     axes[0, 0].legend(fontsize=8, ncol=5)
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(f"{scenario}: inertial-parameter estimation error (dashed: fault at {PAPER_FAULT_TIME:g} s)", fontsize=10)
-    fig.tight_layout()
-    path = out / f"fig2_estimation_error_{scenario}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / f"fig2_estimation_error_{scenario}.png")
 
 
 def figure_tracking(kept: dict, out: pathlib.Path) -> pathlib.Path:
@@ -195,11 +215,7 @@ def figure_tracking(kept: dict, out: pathlib.Path) -> pathlib.Path:
     axes[0, 0].legend(fontsize=8)
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
-    fig.tight_layout()
-    path = out / "tracking_errors.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "tracking_errors.png")
 
 
 def figure_wrenches(res: RunResult, out: pathlib.Path) -> pathlib.Path:
@@ -227,11 +243,7 @@ def figure_wrenches(res: RunResult, out: pathlib.Path) -> pathlib.Path:
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
     fig.suptitle(f"{res.scenario}, {res.controller}: commanded vs delivered wrench (shaded: saturated)", fontsize=10)
-    fig.tight_layout()
-    path = out / f"wrenches_{res.scenario}_{res.controller}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / f"wrenches_{res.scenario}_{res.controller}.png")
 
 
 # ------------------------------------------------------------------------------------------
@@ -254,7 +266,7 @@ def run_sweep(
     for scale, mode, ctrl in jobs:
         res = simulate(base, ctrl, seed=seed, trajectory=base.trajectory.scaled(scale), saturation_mode=mode)
         rec = res.record()
-        err = estimation_errors_from(res, theta)
+        err = estimation_errors(res, theta, relative=True)
         rec.update({"scale": scale, "saturation_mode": mode, "final_estimate_error": float(err[-1].max()) if len(err) else float("nan"),
                     "max_estimate_error": float(err.max()) if len(err) else float("nan")})
         recs.append(rec)
@@ -263,14 +275,6 @@ def run_sweep(
     if bar is not None:
         bar.close()
     return recs
-
-
-def estimation_errors_from(res: RunResult, theta: np.ndarray) -> np.ndarray:
-    th = res.traces["theta_hat"]
-    if th.shape[0] == 0:
-        return np.zeros((0, 0))
-    target = theta if res.controller == "indirect" else theta / th.shape[1]
-    return np.linalg.norm(th - target[None, None, :], axis=2) / np.linalg.norm(target)
 
 
 def figure_sweep(recs: list[dict], out: pathlib.Path) -> pathlib.Path:
@@ -298,11 +302,7 @@ def figure_sweep(recs: list[dict], out: pathlib.Path) -> pathlib.Path:
             ax.set_yscale("log")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "sweep_paper-3.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "sweep_paper-3.png")
 
 
 def format_sweep(recs: list[dict]) -> str:

@@ -7,8 +7,8 @@ so only the first import on a machine pays the compile time.
 
 Numba's cache checks only the source file of each function, not the files of the functions it
 calls, so an edit to one kernel could leave a stale compiled caller behind. The cache directory
-is therefore keyed by a hash of every source file of the compiled packages: any change starts a
-fresh cache. ``NUMBA_CACHE_DIR`` set by the user wins. Set ``NUMBA_DISABLE_JIT=1`` to run
+is therefore keyed by a hash of every module that holds compiled code: any change to one of
+them starts a fresh cache. ``NUMBA_CACHE_DIR`` set by the user wins. Set ``NUMBA_DISABLE_JIT=1`` to run
 everything as plain Python (debugging, coverage).
 """
 
@@ -28,8 +28,10 @@ def _source_key() -> str:
     h = hashlib.sha1()
     for pkg in _PACKAGES:
         for f in sorted((root / pkg).glob("*.py")):
-            h.update(f.name.encode())
-            h.update(f.read_bytes())
+            text = f.read_bytes()
+            if b"@njit" in text:  # only the modules that hold compiled code
+                h.update(f.name.encode())
+                h.update(text)
     return h.hexdigest()[:16]
 
 
@@ -48,4 +50,11 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 #: reproducibility matters more than the last few percent of speed).
 njit = numba.njit(cache=True, nogil=True)
 
-__all__ = ["njit", "cache_dir"]
+#: Decorator for the smallest kernels (a few lines of scalar arithmetic on the innermost loops):
+#: as :data:`njit`, and inlined into their compiled callers at numba IR level. A call between
+#: compiled functions costs ~50-150 ns (array arguments are reference counted on entry and exit),
+#: more than the arithmetic of such a kernel; inlining removes it. Keep these few and small (each
+#: call site compiles its own copy).
+njit_inline = numba.njit(cache=True, nogil=True, inline="always")
+
+__all__ = ["njit", "njit_inline", "cache_dir"]
