@@ -88,6 +88,7 @@ import numpy as np
 
 from coopmanip_env._jit import njit
 from coopmanip_env.dynamics import PSEUDO_INERTIA_BASIS, pseudo_inertia, theta_from_pseudo_inertia
+from coopmanip_env.so3 import eigh4_into, eigvalsh4, mm
 
 # The three constants below are compile-time constants of the kernels. They are deliberately not
 # default arguments: numba dispatches calls that omit default arguments through a slow Python
@@ -145,6 +146,12 @@ def B_matrix(c: np.ndarray) -> np.ndarray:
 
 
 @njit
+def _jbj(J: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``J B J`` (4, 4) by loops (numba's ``@`` calls BLAS, whose overhead dwarfs a 4x4 product)."""
+    return mm(mm(J, B), J)
+
+
+@njit
 def natural_velocity(theta: np.ndarray, c: np.ndarray, gamma: float) -> np.ndarray:
     """``gamma * g(theta)^-1 c`` (10,) through ``J(g^-1 c) = J B(c) J`` (no 10x10 matrix).
 
@@ -153,7 +160,7 @@ def natural_velocity(theta: np.ndarray, c: np.ndarray, gamma: float) -> np.ndarr
     if theta.shape[0] != 10:
         raise ValueError("natural_velocity: theta must have shape (10,)")
     J = pseudo_inertia(theta)
-    return theta_from_pseudo_inertia(gamma * (J @ B_matrix(c) @ J))
+    return theta_from_pseudo_inertia(gamma * _jbj(J, B_matrix(c)))
 
 
 @njit
@@ -182,23 +189,58 @@ def _geodesic_factors(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Factors of the geodesic ``J(s) = J^1/2 expm(s J^-1/2 S J^-1/2) J^1/2``, S = J(theta_dot).
 
-    With ``J = V diag(w) V^T``, ``L = V diag(sqrt w)`` (``J = L L^T``; any such factor gives the
-    same J(s)) and ``L^-1 S L^-T = U diag(mu) U^T``: ``J(s) = F diag(exp(s mu)) F^T``,
-    ``F = L U``. Returns (F (4, 4), mu (4,)). Raises ValueError if J(theta) is not PD.
+    Any factor ``J = L L^T`` gives the same J(s): with ``L^-1 S L^-T = U diag(mu) U^T``,
+    ``J(s) = F diag(exp(s mu)) F^T``, ``F = L U``, and mu are the eigenvalues of
+    ``J^-1/2 S J^-1/2`` (a similar matrix). L is the Cholesky factor (no eigendecomposition of
+    J); the symmetric 4x4 eigenproblem is solved by :func:`coopmanip_env.so3.eigh4_into`.
+    Returns (F (4, 4), mu (4,)). Raises ValueError if J(theta) is not PD.
     """
-    w, V = np.linalg.eigh(pseudo_inertia(theta))
-    if not w[0] > 0.0:
-        raise ValueError("spd_geodesic_step: J(theta) is not positive definite")
-    sq = np.sqrt(w)
+    J = pseudo_inertia(theta)
+    L = np.zeros((4, 4))
+    for j in range(4):
+        d = J[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            raise ValueError("spd_geodesic_step: J(theta) is not positive definite")
+        ljj = np.sqrt(d)
+        L[j, j] = ljj
+        for i in range(j + 1, 4):
+            acc = J[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / ljj
     S = pseudo_inertia(theta_dot)
-    M = V.T @ S @ V
+    Y = np.empty((4, 4))  # Y = L^-1 S (forward substitution, column by column)
+    for c in range(4):
+        for i in range(4):
+            acc = S[i, c]
+            for k in range(i):
+                acc -= L[i, k] * Y[k, c]
+            Y[i, c] = acc / L[i, i]
+    M = np.empty((4, 4))  # M = L^-1 S L^-T = L^-1 Y^T (S symmetric): column c from row c of Y
+    for c in range(4):
+        for i in range(4):
+            acc = Y[c, i]
+            for k in range(i):
+                acc -= L[i, k] * M[k, c]
+            M[i, c] = acc / L[i, i]
+    for i in range(4):
+        for j in range(i + 1, 4):
+            a = 0.5 * (M[i, j] + M[j, i])
+            M[i, j] = a
+            M[j, i] = a
+    mu = np.empty(4)
+    U = np.empty((4, 4))
+    eigh4_into(M, mu, U, True)
+    F = np.empty((4, 4))  # L U (L lower triangular)
     for i in range(4):
         for j in range(4):
-            M[i, j] /= sq[i] * sq[j]
-    M = 0.5 * (M + M.T)
-    mu, U = np.linalg.eigh(M)
-    L = V * sq  # scales column j by sq[j]
-    return L @ U, mu
+            acc = 0.0
+            for k in range(i + 1):
+                acc += L[i, k] * U[k, j]
+            F[i, j] = acc
+    return F, mu
 
 
 @njit
@@ -207,8 +249,15 @@ def _geodesic_eval(F: np.ndarray, mu: np.ndarray, s: float, max_log_step: float)
     mmax = np.max(np.abs(mu))
     if abs(s) * mmax > max_log_step:
         s = np.copysign(max_log_step / mmax, s)
-    G = F * np.exp(0.5 * s * mu)  # scales column j by exp(s mu_j / 2)
-    return theta_from_pseudo_inertia(G @ G.T)
+    e = np.exp(0.5 * s * mu)  # G = F diag(e): column j scaled by exp(s mu_j / 2)
+    J = np.empty((4, 4))
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(4):
+                acc += (F[i, k] * e[k]) * (F[j, k] * e[k])
+            J[i, j] = acc
+    return theta_from_pseudo_inertia(J)
 
 
 @njit
@@ -325,7 +374,7 @@ def project_theta(
             J = pseudo_inertia(theta)
             have_J = True
         e[k] = 1.0
-        w = theta_from_pseudo_inertia(J @ B_matrix(e) @ J)
+        w = theta_from_pseudo_inertia(_jbj(J, B_matrix(e)))
         e[k] = 0.0
         vk = v[k]
         v -= (ck * vk / w[k]) * w
@@ -363,7 +412,7 @@ def _box_violation(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps: np.nd
 @njit
 def _well_conditioned(theta: np.ndarray, min_rel_eig: float) -> bool:
     """True iff ``lambda_min(J(theta)) > min_rel_eig * lambda_max(J(theta))``."""
-    w = np.linalg.eigvalsh(pseudo_inertia(theta))
+    w = eigvalsh4(pseudo_inertia(theta))
     return w[0] > min_rel_eig * w[3]
 
 
@@ -387,7 +436,7 @@ def _face_correction(
     e = np.zeros(10)
     for k in range(10):
         e[k] = 1.0
-        W[k] = theta_from_pseudo_inertia(J @ B_matrix(e) @ J)
+        W[k] = theta_from_pseudo_inertia(_jbj(J, B_matrix(e)))
         e[k] = 0.0
     active = np.zeros(10, dtype=np.bool_)
     target = np.zeros(10)

@@ -101,7 +101,7 @@ from controllers.signals import command_signals, unpack_observation
 from coopmanip_env._jit import njit
 from coopmanip_env.actuation import Y_r
 from coopmanip_env.dynamics import pseudo_inertia, regressor
-from coopmanip_env.so3 import mtv, mv
+from coopmanip_env.so3 import eigvalsh4, mtv, mv
 
 __all__ = [
     "DIVERGENCE_REASONS", "GAINS_DIM", "STATE_DIM", "DirectAdaptiveController", "DirectAgent", "DirectGains",
@@ -268,7 +268,7 @@ def _all_finite(x: np.ndarray) -> bool:
 @njit
 def _j_well_conditioned(theta: np.ndarray) -> bool:
     """J(theta) numerically positive definite: lambda_min > MIN_REL_EIG * lambda_max."""
-    wj = np.linalg.eigvalsh(pseudo_inertia(theta))
+    wj = eigvalsh4(pseudo_inertia(theta))
     return wj[0] > MIN_REL_EIG * wj[3]
 
 

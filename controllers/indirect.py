@@ -49,7 +49,7 @@ from controllers.signals import command_signals, unpack_observation
 from coopmanip_env._jit import njit
 from coopmanip_env.actuation import Hbar, Hbar_solve, Y_rho, rho_from
 from coopmanip_env.dynamics import coriolis_matrix, mass_matrix, regressor
-from coopmanip_env.so3 import mtv, mv
+from coopmanip_env.so3 import lu_factor_into, lu_solve_into, mtv, mv, solve_small
 
 # ---- layout of an agent's state vector s (31,) -------------------------------------------
 XI = slice(0, 6)
@@ -126,7 +126,7 @@ def observer_rate(s: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray, xd
     M = mass_matrix(R, theta)
     C = coriolis_matrix(R, v, w, theta)
     rhs = mv(Hbar(R, s[LAM], s[RHO]), u) - mv(C, xi) - g[G_KOBS] * (xi - g[G_ALPHA] * xdot)
-    return np.linalg.solve(M, rhs)
+    return solve_small(M, rhs)
 
 
 #: Largest ``dt ||M(theta^)^-1 (C + K_obs)||_inf`` for which the observer takes a forward Euler
@@ -152,16 +152,25 @@ def observer_step_rate(
     A = C.copy()
     for j in range(6):
         A[j, j] += g[G_KOBS][j]
-    Z = np.linalg.solve(M, A)
+    # one LU factorisation of M (small dense LU with partial pivoting: no LAPACK call) serves the
+    # stiffness test Z = M^-1 A (six right-hand sides) and the explicit rate M^-1 rhs
+    LU = np.empty((6, 6))
+    piv = np.empty(6, dtype=np.int64)
+    if not lu_factor_into(M, LU, piv):
+        raise np.linalg.LinAlgError("Matrix is singular.")
+    z = np.empty(6)
+    stiff_rows = np.zeros(6)
+    for j in range(6):
+        lu_solve_into(LU, piv, A[:, j], z)  # column j of Z
+        for i in range(6):
+            stiff_rows[i] += abs(z[i])
     stiff = 0.0
     for i in range(6):
-        row = 0.0
-        for j in range(6):
-            row += abs(Z[i, j])
-        stiff = max(stiff, row)
+        stiff = max(stiff, stiff_rows[i])
     if dt * stiff <= MAX_EXPLICIT_OBSERVER_STEP:
-        return np.linalg.solve(M, rhs)
-    return np.linalg.solve(M + dt * A, rhs)
+        lu_solve_into(LU, piv, rhs, z)
+        return z
+    return solve_small(M + dt * A, rhs)
 
 
 @njit

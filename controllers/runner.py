@@ -5,14 +5,17 @@
 controller kernels inside one numba loop: same arithmetic, same noise stream, same
 termination rules, hence bit-identical results (a test checks this), at a fraction of the cost.
 :func:`simulate_api` is the same run through the public Python API, for checking and for
-controllers that have no compiled loop.
+controllers that have no compiled loop. :func:`simulate_batch` runs many seeds in one compiled
+call; each run is :func:`_run`, the function :func:`simulate` calls, so a seed's result does not
+depend on the batch it ran in.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Sequence
 
+import numba
 import numpy as np
 
 from controllers.base import Prior, ScriptedPolicy
@@ -23,7 +26,7 @@ from coopmanip_env._jit import njit
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.metrics import MetricsRecorder, compute_metrics
 from coopmanip_env.observation import OBS, OBS_DIM
-from coopmanip_env.plant import DIAG_DIM, REF_DIM, env_step
+from coopmanip_env.plant import DIAG_DIM, P_DT, REF_DIM, pack_faults, pack_params, transition
 from coopmanip_env.scenario import ScenarioConfig, make_scenario
 
 #: termination codes of the compiled loop, and their reasons
@@ -84,28 +87,37 @@ class RunResult:
 
 
 @njit
-def _loop(
-    kind: int, x: np.ndarray, lam: np.ndarray, limits: np.ndarray, mode: int, dt: float, n_sub: int, body: tuple,
-    grasp: np.ndarray, ft: np.ndarray, fa: np.ndarray, fl: np.ndarray, next_fault: np.ndarray,
-    noise_std: np.ndarray, noise: np.ndarray, traj: np.ndarray, inv_scale2: np.ndarray, obs0: np.ndarray,
-    S: np.ndarray, G: np.ndarray, LO: np.ndarray, HI: np.ndarray, EPS: np.ndarray,
-    max_pos: float, max_speed: float, frozen: np.ndarray,
+def _run(
+    kind: int, params: np.ndarray, x: np.ndarray, lam: np.ndarray, next_fault: np.ndarray,
+    fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, noise: np.ndarray, obs0: np.ndarray, S: np.ndarray, G: np.ndarray, LO: np.ndarray, HI: np.ndarray, EPS: np.ndarray,
+    frozen: np.ndarray,
     out_perr: np.ndarray, out_serr: np.ndarray, out_cmd: np.ndarray, out_wrench: np.ndarray, out_theta: np.ndarray,
 ) -> tuple:
-    """The episode loop; ``frozen`` (N, 2) int: per agent, the direct controller's alarm code and
-    the step at which it was raised (0 = none). Returns (steps done, termination code)."""
+    """One episode: the controller kernels of every agent and the environment's own step
+    (:func:`coopmanip_env.plant.transition`), ``noise.shape[0]`` steps at most.
+
+    ``params``, ``fault_*``: the packed plant data and fault schedule (``pack_params``,
+    ``pack_faults``; padding faults at t = inf never fire); ``x``, ``lam``,
+    ``next_fault``: the state after ``env.reset`` (advanced in place); ``noise`` (T, 12): the
+    environment's noise rows, row k for step k; ``obs0`` (N, OBS_DIM): the reset observations;
+    ``S, G, LO, HI, EPS``: per-agent controller state (advanced in place), gains and bounds;
+    ``frozen`` (N, 2) int: per agent, the direct controller's alarm code and the step at which it
+    was raised (0 = none). Returns (steps done, termination code of :data:`_REASONS`).
+    """
     n_steps = noise.shape[0]
     n = obs0.shape[0]
     obs = obs0.copy()
     obs_prev = obs0.copy()
     obs_next = np.empty_like(obs0)
     u_cmd = np.empty((n, 6))
-    wrench = np.empty((2, n, 6))
+    wrenches = np.empty((4 * n, 6))
     diag = np.empty(DIAG_DIM)
     ref_given = np.zeros(REF_DIM)
     xi_sum = np.zeros(6)
     for i in range(n):
         xi_sum += S[i, 0:6]
+    th0 = 6 if kind == KIND_INDIRECT else 0
+    dt = params[P_DT]
     for k in range(n_steps):
         # --- controller: update with the wrench produced over the last period, then command
         if kind == KIND_INDIRECT:
@@ -125,31 +137,39 @@ def _loop(
                         frozen[i, 0] = code
                         frozen[i, 1] = k
                 u_cmd[i] = direct_command(S[i], obs[i], G[i])
-        for i in range(n):
-            for j in range(6):
-                if not np.isfinite(u_cmd[i, j]):
-                    return k, 4
-        # --- plant
-        status = env_step(x, u_cmd, lam, limits, mode, k, dt, n_sub, body, grasp, ft, fa, fl, next_fault,
-                          noise_std, noise[k], traj, ref_given, inv_scale2, obs_next, wrench, diag)
+        # --- plant: the environment's step (a non-finite command is refused: code 4)
+        code, _r = transition(params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, u_cmd, noise[k], ref_given,
+                              wrenches, obs_next, diag)
+        if code < 0:
+            return k, 4
         obs_prev[:, :] = obs
         obs[:, :] = obs_next
         out_perr[k] = diag[0]
         out_serr[k] = diag[1]
-        out_cmd[k] = u_cmd
-        out_wrench[k] = wrench
-        th0 = 6 if kind == KIND_INDIRECT else 0
+        out_cmd[k] = wrenches[0:n]
+        out_wrench[k] = wrenches[n : 3 * n].reshape((2, n, 6))
         for i in range(n):
             out_theta[k, i] = S[i, th0 : th0 + 10]
-        if status != 0:
-            return k + 1, 1
-        if diag[0] > max_pos:
-            return k + 1, 2
-        v2 = x[7] * x[7] + x[8] * x[8] + x[9] * x[9]
-        w2 = x[10] * x[10] + x[11] * x[11] + x[12] * x[12]
-        if max(v2, w2) > max_speed * max_speed:
-            return k + 1, 3
+        if code != 0:
+            return k + 1, code
     return n_steps, 0
+
+
+def _batch_body(
+    kind, params, x, lam, next_fault, fault_times, fault_agents, fault_lams, noise, obs0, S, G, LO, HI, EPS, frozen,
+    out_perr, out_serr, out_cmd, out_wrench, out_theta, steps, codes,
+):
+    """:func:`_run` for every run r (arrays with a leading run axis); ``steps``/``codes`` (R,) out."""
+    for r in numba.prange(params.shape[0]):
+        st, cd = _run(kind, params[r], x[r], lam[r], next_fault[r], fault_times[r], fault_agents[r], fault_lams[r], noise[r],
+                      obs0[r], S[r], G[r], LO[r], HI[r], EPS[r], frozen[r], out_perr[r], out_serr[r], out_cmd[r], out_wrench[r],
+                      out_theta[r])
+        steps[r] = st
+        codes[r] = cd
+
+
+_batch_serial = njit(_batch_body)
+_batch_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_batch_body)
 
 
 #: Controllers by name: constructor from (env, prior, gains).
@@ -186,15 +206,8 @@ def _controller_arrays(ctrl: ScriptedPolicy) -> tuple:
     return S, G, LO, HI, EPS
 
 
-def simulate(
-    scenario: ScenarioConfig | str,
-    controller: str = "indirect",
-    seed: int = 0,
-    prior: Prior | None = None,
-    gains: Any = None,
-    **overrides: Any,
-) -> RunResult:
-    """Run one episode in the compiled loop; returns metrics, divergence and traces."""
+def _prepare(scenario: ScenarioConfig | str, controller: str, seed: int, prior: Prior | None, gains: Any, overrides: dict) -> dict:
+    """Everything one compiled run needs: env.reset(seed) done, controller built and reset."""
     env = CoopManipEnv(make_scenario(scenario, **overrides))
     cfg = env.config
     if env._traj_params.shape[0] == 0:
@@ -204,24 +217,18 @@ def simulate(
     obs, infos = env.reset(seed=seed)
     ctrl = make_controller(controller, env, prior, gains)
     ctrl.reset(obs, infos)
-    kind = _kind_code(ctrl)
     S, G, LO, HI, EPS = _controller_arrays(ctrl)
-    n_steps = env.max_steps
-    noise = env.noise_sequence(n_steps)
-    n = cfg.n_agents
-    perr = np.zeros(n_steps)
-    serr = np.zeros(n_steps)
-    cmd = np.zeros((n_steps, n, 6))
-    wrench = np.zeros((n_steps, 2, n, 6))
-    theta = np.zeros((n_steps, n, 10))
-    obs0 = np.stack([obs[a] for a in env.possible_agents])
-    frozen = np.zeros((n, 2), dtype=np.int64)
-    steps, code = _loop(
-        kind, env._x, env._lam, env._limits, env._mode, cfg.dt, cfg.physics_substeps, env._body, env._grasp,
-        env._fault_times, env._fault_agents, env._fault_lams, env._next_fault, env._noise_std, noise,
-        env._traj_params, env._inv_scale2, obs0, S, G, LO, HI, EPS, cfg.max_position_error, cfg.max_speed, frozen,
-        perr, serr, cmd, wrench, theta,
+    return dict(
+        env=env, cfg=cfg, ctrl=ctrl, kind=_kind_code(ctrl), seed=seed, params=pack_params(cfg), faults=pack_faults(cfg),
+        x=env._x, lam=env._lam, next_fault=env._next_fault, noise=env.noise_sequence(env.max_steps),
+        obs0=np.stack([obs[a] for a in env.possible_agents]), S=S, G=G, LO=LO, HI=HI, EPS=EPS,
     )
+
+
+def _result(job: dict, steps: int, code: int, frozen: np.ndarray, perr: np.ndarray, serr: np.ndarray, cmd: np.ndarray,
+            wrench: np.ndarray, theta: np.ndarray) -> RunResult:
+    cfg = job["cfg"]
+    n = cfg.n_agents
     alarm = None
     raised = [(int(frozen[i, 1]), i) for i in range(n) if frozen[i, 0] != 0]
     if raised:
@@ -234,7 +241,87 @@ def simulate(
         "produced": wrench[:steps, 0], "delivered": wrench[:steps, 1], "theta_hat": theta[:steps],
     }
     metrics = compute_metrics(t, perr[:steps], serr[:steps], wrench[:steps, 1], cfg.dt) if steps else {}
-    return RunResult(cfg.name, ctrl.name, seed, metrics, code != 0, _REASONS[code], steps, traces, alarm)
+    return RunResult(cfg.name, job["ctrl"].name, job["seed"], metrics, code != 0, _REASONS[code], steps, traces, alarm)
+
+
+def simulate(
+    scenario: ScenarioConfig | str,
+    controller: str = "indirect",
+    seed: int = 0,
+    prior: Prior | None = None,
+    gains: Any = None,
+    **overrides: Any,
+) -> RunResult:
+    """Run one episode in the compiled loop; returns metrics, divergence and traces."""
+    job = _prepare(scenario, controller, seed, prior, gains, overrides)
+    n_steps = job["noise"].shape[0]
+    n = job["cfg"].n_agents
+    perr = np.zeros(n_steps)
+    serr = np.zeros(n_steps)
+    cmd = np.zeros((n_steps, n, 6))
+    wrench = np.zeros((n_steps, 2, n, 6))
+    theta = np.zeros((n_steps, n, 10))
+    frozen = np.zeros((n, 2), dtype=np.int64)
+    steps, code = _run(
+        job["kind"], job["params"], job["x"], job["lam"], job["next_fault"], *job["faults"], job["noise"], job["obs0"],
+        job["S"], job["G"], job["LO"], job["HI"], job["EPS"], frozen, perr, serr, cmd, wrench, theta,
+    )
+    return _result(job, steps, code, frozen, perr, serr, cmd, wrench, theta)
+
+
+def _pad_faults(schedules: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stack fault schedules of different lengths; padding events at t = inf never fire."""
+    F = max(len(t) for t, _a, _l in schedules)
+    R = len(schedules)
+    ft = np.full((R, F), np.inf)
+    fa = np.zeros((R, F), dtype=np.int64)
+    fl = np.ones((R, F, 6))
+    for r, (t, a, l) in enumerate(schedules):
+        ft[r, : len(t)] = t
+        fa[r, : len(t)] = a
+        fl[r, : len(t)] = l
+    return ft, fa, fl
+
+
+def simulate_batch(
+    scenario: ScenarioConfig | str,
+    controller: str = "indirect",
+    seeds: Sequence[int] = (0,),
+    prior: Prior | None = None,
+    gains: Any = None,
+    parallel: bool = False,
+    **overrides: Any,
+) -> list[RunResult]:
+    """:func:`simulate` for every seed in one compiled call (a loop over the runs inside numba,
+    each run :func:`_run`, the same function ``simulate`` calls): ``[simulate(scenario, controller,
+    seed=s, ...) for s in seeds]``, identical run by run.
+
+    ``parallel=True`` spreads the runs over threads (``numba.prange``); measure first, the
+    benchmark (``benchmarks/bench_all.py``) found no gain on a 2-core shared machine. Memory: the
+    traces of every run are kept (about 24 MB per 260 s paper run with 4 agents).
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        return []
+    jobs = [_prepare(scenario, controller, s, prior, gains, overrides) for s in seeds]
+    R = len(jobs)
+    n = jobs[0]["cfg"].n_agents
+    n_steps = jobs[0]["noise"].shape[0]
+    kind = jobs[0]["kind"]
+    stack = {key: np.stack([j[key] for j in jobs]) for key in ("params", "x", "lam", "next_fault", "noise", "obs0", "S", "G", "LO", "HI", "EPS")}
+    ft, fa, fl = _pad_faults([j["faults"] for j in jobs])
+    perr = np.zeros((R, n_steps))
+    serr = np.zeros((R, n_steps))
+    cmd = np.zeros((R, n_steps, n, 6))
+    wrench = np.zeros((R, n_steps, 2, n, 6))
+    theta = np.zeros((R, n_steps, n, 10))
+    frozen = np.zeros((R, n, 2), dtype=np.int64)
+    steps = np.zeros(R, dtype=np.int64)
+    codes = np.zeros(R, dtype=np.int64)
+    kernel = _batch_parallel if parallel else _batch_serial
+    kernel(kind, stack["params"], stack["x"], stack["lam"], stack["next_fault"], ft, fa, fl, stack["noise"], stack["obs0"],
+           stack["S"], stack["G"], stack["LO"], stack["HI"], stack["EPS"], frozen, perr, serr, cmd, wrench, theta, steps, codes)
+    return [_result(j, int(steps[r]), int(codes[r]), frozen[r], perr[r], serr[r], cmd[r], wrench[r], theta[r]) for r, j in enumerate(jobs)]
 
 
 def simulate_api(

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip_env._jit import njit
-from coopmanip_env.so3 import cross, mm, mv, skew
+from coopmanip_env._jit import njit, njit_inline
+from coopmanip_env.so3 import mm, mm9, mv, rot9, skew, skew9
 
 #: Saturation readings, as integers for the compiled kernels.
 SATURATION_MODES = {"command": 0, "delivered": 1}
@@ -31,25 +31,12 @@ def grasp_map(R: np.ndarray, r: np.ndarray) -> np.ndarray:
     return H
 
 
-@njit
-def actuate(u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int) -> tuple[np.ndarray, np.ndarray]:
-    """Apply saturation and efficiency to the commands of all agents.
-
-    Parameters
-    ----------
-    u_cmd : (N, 6) commanded wrenches [N, N m].
-    lam : (N, 6) efficiencies in (0, 1].
-    limit : (N, 6) per-axis limits (``inf`` = no saturation).
-    mode : 0 for ``Lambda sat(u)`` (paper eq. 4), 1 for ``sat(Lambda u)``.
-
-    Returns
-    -------
-    produced : (N, 6) the actuator's output before efficiency, ``u_i``.
-    delivered : (N, 6) the wrench applied at the grasp point, ``Lambda_i u_i``.
-    """
+@njit_inline
+def actuate_into(
+    u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int, produced: np.ndarray, delivered: np.ndarray
+) -> None:
+    """:func:`actuate` writing into preallocated ``produced`` and ``delivered`` (N, 6) (no allocation)."""
     n = u_cmd.shape[0]
-    produced = np.empty((n, 6))
-    delivered = np.empty((n, 6))
     for i in range(n):
         for j in range(6):
             lim = limit[i, j]
@@ -73,6 +60,28 @@ def actuate(u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int) ->
                 u = -lim
             produced[i, j] = u
             delivered[i, j] = lam[i, j] * u
+
+
+@njit
+def actuate(u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int) -> tuple[np.ndarray, np.ndarray]:
+    """Apply saturation and efficiency to the commands of all agents.
+
+    Parameters
+    ----------
+    u_cmd : (N, 6) commanded wrenches [N, N m].
+    lam : (N, 6) efficiencies in (0, 1].
+    limit : (N, 6) per-axis limits (``inf`` = no saturation).
+    mode : 0 for ``Lambda sat(u)`` (paper eq. 4), 1 for ``sat(Lambda u)``.
+
+    Returns
+    -------
+    produced : (N, 6) the actuator's output before efficiency, ``u_i``.
+    delivered : (N, 6) the wrench applied at the grasp point, ``Lambda_i u_i``.
+    """
+    n = u_cmd.shape[0]
+    produced = np.empty((n, 6))
+    delivered = np.empty((n, 6))
+    actuate_into(u_cmd, lam, limit, mode, produced, delivered)
     return produced, delivered
 
 
@@ -89,11 +98,27 @@ def rho_from(lam: np.ndarray, r: np.ndarray) -> np.ndarray:
 def Y_rho(R: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Y_rho(R, u) (6, 9) = [[0], [-u_1 [e1]x R, -u_2 [e2]x R, -u_3 [e3]x R]]."""
     Y = np.zeros((6, 9))
+    R9 = rot9(R)
     for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        Y[3:6, 3 * j : 3 * j + 3] = -u[j] * mm(skew(e), R)
+        E = mm9(skew9(1.0 if j == 0 else 0.0, 1.0 if j == 1 else 0.0, 1.0 if j == 2 else 0.0), R9)
+        f = -u[j]
+        for r in range(3):
+            for c in range(3):
+                Y[3 + r, 3 * j + c] = f * E[3 * r + c]
     return Y
+
+
+@njit_inline
+def _q_column(R: tuple, rho: np.ndarray, j: int) -> tuple:
+    """Column j of Hbar's lower-left block: ``(R rho_j) x e_j`` (rho_j = rho[3j:3j+3])."""
+    o = 3 * j
+    a0 = R[0] * rho[o] + R[1] * rho[o + 1] + R[2] * rho[o + 2]
+    a1 = R[3] * rho[o] + R[4] * rho[o + 1] + R[5] * rho[o + 2]
+    a2 = R[6] * rho[o] + R[7] * rho[o + 1] + R[8] * rho[o + 2]
+    e0 = 1.0 if j == 0 else 0.0
+    e1 = 1.0 if j == 1 else 0.0
+    e2 = 1.0 if j == 2 else 0.0
+    return a1 * e2 - a2 * e1, a2 * e0 - a0 * e2, a0 * e1 - a1 * e0
 
 
 @njit
@@ -106,10 +131,9 @@ def Hbar(R: np.ndarray, lam: np.ndarray, rho: np.ndarray) -> np.ndarray:
     H = np.zeros((6, 6))
     for j in range(6):
         H[j, j] = lam[j]
+    R9 = rot9(R)
     for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        H[3:6, j] = cross(mv(R, rho[3 * j : 3 * j + 3]), e)
+        H[3, j], H[4, j], H[5, j] = _q_column(R9, rho, j)
     return H
 
 
@@ -119,14 +143,17 @@ def Hbar_solve(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, y: np.ndarray) -
     u = np.empty(6)
     for j in range(3):
         u[j] = y[j] / lam[j]
-    t = y[3:6].copy()
+    t0, t1, t2 = y[3], y[4], y[5]
+    R9 = rot9(R)
     for j in range(3):
         # column j of Q is (R rho_j) x e_j
-        e = np.zeros(3)
-        e[j] = 1.0
-        t -= cross(mv(R, rho[3 * j : 3 * j + 3]), e) * u[j]
-    for j in range(3):
-        u[3 + j] = t[j] / lam[3 + j]
+        q0, q1, q2 = _q_column(R9, rho, j)
+        t0 = t0 - q0 * u[j]
+        t1 = t1 - q1 * u[j]
+        t2 = t2 - q2 * u[j]
+    u[3] = t0 / lam[3]
+    u[4] = t1 / lam[4]
+    u[5] = t2 / lam[5]
     return u
 
 

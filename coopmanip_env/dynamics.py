@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip_env._jit import njit
-from coopmanip_env.so3 import cross, inv3, mm, mtv, mv, quat_mul, quat_to_rot, skew
+from coopmanip_env._jit import njit, njit_inline
+from coopmanip_env.so3 import inv3, mm9, quat_to_rot9, rot9, skew9, t9
 
 #: Names of the entries of theta, in order.
 THETA_NAMES = ("m", "h_x", "h_y", "h_z", "I_xx", "I_yy", "I_zz", "I_xy", "I_yz", "I_zx")
@@ -135,36 +135,55 @@ def is_physically_consistent(theta: np.ndarray, tol: float = 0.0) -> bool:
 # ----------------------------------------------------------------------------------------
 # M, C and the regressor
 # ----------------------------------------------------------------------------------------
+@njit_inline
+def _inertia_at_p9(R: tuple, theta: np.ndarray) -> tuple:
+    """I_P = R I R^T (row-major 9-tuple) in the operation order of ``mm(mm(R, I), R.T)``."""
+    I = (theta[4], theta[7], theta[9], theta[7], theta[5], theta[8], theta[9], theta[8], theta[6])
+    return mm9(mm9(R, I), t9(R))
+
+
+@njit_inline
+def _com_offset3(R: tuple, theta: np.ndarray) -> tuple:
+    """c = R h (h = theta[1:4]) in the order of ``mv``."""
+    return (R[0] * theta[1] + R[1] * theta[2] + R[2] * theta[3],
+            R[3] * theta[1] + R[4] * theta[2] + R[5] * theta[3],
+            R[6] * theta[1] + R[7] * theta[2] + R[8] * theta[3])
+
+
 @njit
 def mass_matrix(R: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """M(x, theta) (6, 6), symmetric; positive definite for physically consistent theta."""
-    c = mv(R, theta[1:4])
-    Sc = skew(c)
-    IP = mm(mm(R, inertia_matrix(theta)), R.T)
+    R9 = rot9(R)
+    c0, c1, c2 = _com_offset3(R9, theta)
+    Sc = skew9(c0, c1, c2)
+    IP = _inertia_at_p9(R9, theta)
     M = np.zeros((6, 6))
     for i in range(3):
         M[i, i] = theta[0]
         for j in range(3):
-            M[i, 3 + j] = -Sc[i, j]
-            M[3 + i, j] = Sc[i, j]
-            M[3 + i, 3 + j] = IP[i, j]
+            M[i, 3 + j] = -Sc[3 * i + j]
+            M[3 + i, j] = Sc[3 * i + j]
+            M[3 + i, 3 + j] = IP[3 * i + j]
     return M
 
 
 @njit
 def coriolis_matrix(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """C(x, xdot, theta) (6, 6) with the signs of erratum 1; ``Mdot - 2C`` is skew."""
-    c = mv(R, theta[1:4])
-    IP = mm(mm(R, inertia_matrix(theta)), R.T)
-    Sw = skew(w)
-    WC = mm(Sw, skew(c))
-    B = mm(Sw, IP) + skew(cross(c, v))
+    R9 = rot9(R)
+    c0, c1, c2 = _com_offset3(R9, theta)
+    IP = _inertia_at_p9(R9, theta)
+    Sw = skew9(w[0], w[1], w[2])
+    WC = mm9(Sw, skew9(c0, c1, c2))
+    SwIP = mm9(Sw, IP)
+    # [c x v]x
+    Scv = skew9(c1 * v[2] - c2 * v[1], c2 * v[0] - c0 * v[2], c0 * v[1] - c1 * v[0])
     C = np.zeros((6, 6))
     for i in range(3):
         for j in range(3):
-            C[i, 3 + j] = -WC[i, j]
-            C[3 + i, j] = WC[i, j]
-            C[3 + i, 3 + j] = B[i, j]
+            C[i, 3 + j] = -WC[3 * i + j]
+            C[3 + i, j] = WC[3 * i + j]
+            C[3 + i, 3 + j] = SwIP[3 * i + j] + Scv[3 * i + j]
     return C
 
 
@@ -184,7 +203,7 @@ def _inertia_action(alpha: np.ndarray) -> np.ndarray:
     return L
 
 
-@njit
+@njit_inline
 def _cross_into(out: np.ndarray, a0: float, a1: float, a2: float, b0: float, b1: float, b2: float) -> None:
     out[0] = a1 * b2 - a2 * b1
     out[1] = a2 * b0 - a0 * b2
@@ -266,6 +285,74 @@ def com_form(theta: np.ndarray) -> tuple:
     return m, r, Ic, inv3(Ic)
 
 
+@njit_inline
+def accelerations9(
+    R: tuple, w0: float, w1: float, w2: float, tau: tuple, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray
+) -> tuple:
+    """:func:`forward_dynamics` on scalars: R a row-major 9-tuple, tau_p a 6-tuple; returns
+    (vdot (3), wdot (3)) as a 6-tuple. The operation order is that of the array form
+    ``c = R r_b``, ``t_c = t - c x f``, ``wdot = R Ic^-1 (R^T t_c - wb x Ic wb)``,
+    ``vdot = f/m - wdot x c - w x (w x c)``."""
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = R
+    f0, f1, f2, t0, t1, t2 = tau
+    c0 = R00 * r_b[0] + R01 * r_b[1] + R02 * r_b[2]
+    c1 = R10 * r_b[0] + R11 * r_b[1] + R12 * r_b[2]
+    c2 = R20 * r_b[0] + R21 * r_b[1] + R22 * r_b[2]
+    tc0 = t0 - (c1 * f2 - c2 * f1)
+    tc1 = t1 - (c2 * f0 - c0 * f2)
+    tc2 = t2 - (c0 * f1 - c1 * f0)
+    # rotational dynamics in body axes: Ic wbdot = R^T t_c - wb x Ic wb (wb = R^T w)
+    wb0 = R00 * w0 + R10 * w1 + R20 * w2
+    wb1 = R01 * w0 + R11 * w1 + R21 * w2
+    wb2 = R02 * w0 + R12 * w1 + R22 * w2
+    h0 = Ic[0, 0] * wb0 + Ic[0, 1] * wb1 + Ic[0, 2] * wb2
+    h1 = Ic[1, 0] * wb0 + Ic[1, 1] * wb1 + Ic[1, 2] * wb2
+    h2 = Ic[2, 0] * wb0 + Ic[2, 1] * wb1 + Ic[2, 2] * wb2
+    a0 = (R00 * tc0 + R10 * tc1 + R20 * tc2) - (wb1 * h2 - wb2 * h1)
+    a1 = (R01 * tc0 + R11 * tc1 + R21 * tc2) - (wb2 * h0 - wb0 * h2)
+    a2 = (R02 * tc0 + R12 * tc1 + R22 * tc2) - (wb0 * h1 - wb1 * h0)
+    b0 = Ic_inv[0, 0] * a0 + Ic_inv[0, 1] * a1 + Ic_inv[0, 2] * a2
+    b1 = Ic_inv[1, 0] * a0 + Ic_inv[1, 1] * a1 + Ic_inv[1, 2] * a2
+    b2 = Ic_inv[2, 0] * a0 + Ic_inv[2, 1] * a1 + Ic_inv[2, 2] * a2
+    wd0 = R00 * b0 + R01 * b1 + R02 * b2
+    wd1 = R10 * b0 + R11 * b1 + R12 * b2
+    wd2 = R20 * b0 + R21 * b1 + R22 * b2
+    wc0 = w1 * c2 - w2 * c1
+    wc1 = w2 * c0 - w0 * c2
+    wc2 = w0 * c1 - w1 * c0
+    return (
+        (f0 / m - (wd1 * c2 - wd2 * c1)) - (w1 * wc2 - w2 * wc1),
+        (f1 / m - (wd2 * c0 - wd0 * c2)) - (w2 * wc0 - w0 * wc2),
+        (f2 / m - (wd0 * c1 - wd1 * c0)) - (w0 * wc1 - w1 * wc0),
+        wd0, wd1, wd2,
+    )
+
+
+@njit_inline
+def wrench_at_p9(R: tuple, grasp: np.ndarray, delivered: np.ndarray) -> tuple:
+    """:func:`total_wrench` with R a row-major 9-tuple; returns tau_p as a 6-tuple."""
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = R
+    t0 = 0.0
+    t1 = 0.0
+    t2 = 0.0
+    t3 = 0.0
+    t4 = 0.0
+    t5 = 0.0
+    for i in range(grasp.shape[0]):
+        g0, g1, g2 = grasp[i, 0], grasp[i, 1], grasp[i, 2]
+        r0 = R00 * g0 + R01 * g1 + R02 * g2
+        r1 = R10 * g0 + R11 * g1 + R12 * g2
+        r2 = R20 * g0 + R21 * g1 + R22 * g2
+        f0, f1, f2 = delivered[i, 0], delivered[i, 1], delivered[i, 2]
+        t0 += f0
+        t1 += f1
+        t2 += f2
+        t3 += delivered[i, 3] + (r1 * f2 - r2 * f1)
+        t4 += delivered[i, 4] + (r2 * f0 - r0 * f2)
+        t5 += delivered[i, 5] + (r0 * f1 - r1 * f0)
+    return t0, t1, t2, t3, t4, t5
+
+
 @njit
 def forward_dynamics(
     R: np.ndarray, w: np.ndarray, tau_p: np.ndarray, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray
@@ -276,26 +363,41 @@ def forward_dynamics(
     on the centre of mass, the rotational ones about it, and P's acceleration follows by rigid
     kinematics ``vdot_P = a_c - wdot x c - w x (w x c)`` with ``c = R r_b``. ``v`` does not enter.
     """
-    c = mv(R, r_b)
-    f = tau_p[0:3]
-    t_c = tau_p[3:6] - cross(c, f)
-    # rotational dynamics in body axes: Ic wbdot = R^T t_c - wb x Ic wb (wb = R^T w)
-    wb = mtv(R, w)
-    wdot = mv(R, mv(Ic_inv, mtv(R, t_c) - cross(wb, mv(Ic, wb))))
-    vdot = f / m - cross(wdot, c) - cross(w, cross(w, c))
-    return vdot, wdot
+    tau = (tau_p[0], tau_p[1], tau_p[2], tau_p[3], tau_p[4], tau_p[5])
+    acc = np.empty(6)
+    acc[0], acc[1], acc[2], acc[3], acc[4], acc[5] = accelerations9(rot9(R), w[0], w[1], w[2], tau, m, r_b, Ic, Ic_inv)
+    return acc[0:3], acc[3:6]
 
 
 @njit
 def total_wrench(R: np.ndarray, grasp: np.ndarray, delivered: np.ndarray) -> np.ndarray:
     """tau_p (6,) = sum_i H(R, r_i) tau_i for delivered grasp wrenches (N, 6) at grasp (N, 3)."""
-    tau = np.zeros(6)
-    for i in range(grasp.shape[0]):
-        ri = mv(R, grasp[i])
-        f = delivered[i, 0:3]
-        tau[0:3] += f
-        tau[3:6] += delivered[i, 3:6] + cross(ri, f)
+    tau = np.empty(6)
+    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = wrench_at_p9(rot9(R), grasp, delivered)
     return tau
+
+
+@njit_inline
+def state_derivative_at(
+    x: np.ndarray, xo: int, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray, grasp: np.ndarray,
+    delivered: np.ndarray, dx: np.ndarray, do: int,
+) -> None:
+    """:func:`state_derivative` of the state ``x[xo:xo+13]`` into ``dx[do:do+13]`` (no allocation;
+    the two ranges must not overlap)."""
+    q0, q1, q2, q3 = x[xo + 3], x[xo + 4], x[xo + 5], x[xo + 6]
+    w0, w1, w2 = x[xo + 10], x[xo + 11], x[xo + 12]
+    R = quat_to_rot9(q0, q1, q2, q3)
+    tau = wrench_at_p9(R, grasp, delivered)
+    dx[do + 7], dx[do + 8], dx[do + 9], dx[do + 10], dx[do + 11], dx[do + 12] = accelerations9(R, w0, w1, w2, tau, m, r_b, Ic, Ic_inv)
+    dx[do + 0] = x[xo + 7]
+    dx[do + 1] = x[xo + 8]
+    dx[do + 2] = x[xo + 9]
+    # 0.5 [0, w] * q (Hamilton product, the scalar part of the left factor is zero)
+    a0 = 0.0
+    dx[do + 3] = 0.5 * (a0 * q0 - w0 * q1 - w1 * q2 - w2 * q3)
+    dx[do + 4] = 0.5 * (a0 * q1 + w0 * q0 + w1 * q3 - w2 * q2)
+    dx[do + 5] = 0.5 * (a0 * q2 - w0 * q3 + w1 * q0 + w2 * q1)
+    dx[do + 6] = 0.5 * (a0 * q3 + w0 * q2 - w1 * q1 + w2 * q0)
 
 
 @njit
@@ -306,17 +408,40 @@ def state_derivative(
 
     Quaternion kinematics for a spatial angular velocity: ``qdot = 0.5 [0, w] * q``.
     """
-    R = quat_to_rot(x[3:7])
-    tau = total_wrench(R, grasp, delivered)
-    vdot, wdot = forward_dynamics(R, x[10:13], tau, m, r_b, Ic, Ic_inv)
-    wq = np.zeros(4)
-    wq[1:4] = x[10:13]
     dx = np.empty(13)
-    dx[0:3] = x[7:10]
-    dx[3:7] = 0.5 * quat_mul(wq, x[3:7])
-    dx[7:10] = vdot
-    dx[10:13] = wdot
+    state_derivative_at(x, 0, m, r_b, Ic, Ic_inv, grasp, delivered, dx, 0)
     return dx
+
+
+#: Size of the scratch vector of :func:`rk4_inplace` / :func:`integrate_inplace`.
+RK4_WORK = 65
+
+
+@njit
+def rk4_inplace(
+    x: np.ndarray, dt: float, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray,
+    grasp: np.ndarray, delivered: np.ndarray, work: np.ndarray,
+) -> None:
+    """:func:`rk4_step` overwriting x (13,); ``work`` (>= RK4_WORK,) is scratch (no allocation).
+
+    ``work[13 s : 13 s + 13]`` holds k_{s+1} and ``work[52:65]`` the stage state (x, x + dt/2 k_1,
+    x + dt/2 k_2, x + dt k_3); one call site, so the inlined derivative is compiled once.
+    """
+    hd = 0.5 * dt
+    for i in range(13):
+        work[52 + i] = x[i]
+    for s in range(4):
+        state_derivative_at(work, 52, m, r_b, Ic, Ic_inv, grasp, delivered, work, 13 * s)
+        if s < 3:
+            h = dt if s == 2 else hd
+            for i in range(13):
+                work[52 + i] = x[i] + h * work[13 * s + i]
+    c = dt / 6.0
+    for i in range(13):
+        x[i] = x[i] + c * (work[i] + 2.0 * work[13 + i] + 2.0 * work[26 + i] + work[39 + i])
+    nq = np.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+    for i in range(3, 7):
+        x[i] = x[i] / nq
 
 
 @njit
@@ -336,13 +461,20 @@ def rk4_step(
     O(dt^5), so the scheme stays 4th order, and R = quat_to_rot(q) is orthogonal to rounding
     error at every step however many steps are taken.
     """
-    k1 = state_derivative(x, m, r_b, Ic, Ic_inv, grasp, delivered)
-    k2 = state_derivative(x + 0.5 * dt * k1, m, r_b, Ic, Ic_inv, grasp, delivered)
-    k3 = state_derivative(x + 0.5 * dt * k2, m, r_b, Ic, Ic_inv, grasp, delivered)
-    k4 = state_derivative(x + dt * k3, m, r_b, Ic, Ic_inv, grasp, delivered)
-    xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    xn[3:7] /= np.sqrt(np.sum(xn[3:7] * xn[3:7]))
+    xn = x.copy()
+    rk4_inplace(xn, dt, m, r_b, Ic, Ic_inv, grasp, delivered, np.empty(RK4_WORK))
     return xn
+
+
+@njit_inline
+def integrate_inplace(
+    x: np.ndarray, duration: float, n_sub: int, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray,
+    grasp: np.ndarray, delivered: np.ndarray, work: np.ndarray,
+) -> None:
+    """:func:`integrate` overwriting x (13,); ``work`` (>= RK4_WORK,) is scratch (no allocation)."""
+    h = duration / n_sub
+    for _ in range(n_sub):
+        rk4_inplace(x, h, m, r_b, Ic, Ic_inv, grasp, delivered, work)
 
 
 @njit
@@ -358,7 +490,6 @@ def integrate(
     delivered: np.ndarray,
 ) -> np.ndarray:
     """Advance the state by ``duration`` [s] in ``n_sub`` RK4 sub-steps (wrenches held constant)."""
-    h = duration / n_sub
-    for _ in range(n_sub):
-        x = rk4_step(x, h, m, r_b, Ic, Ic_inv, grasp, delivered)
-    return x
+    xn = x.copy()
+    integrate_inplace(xn, duration, n_sub, m, r_b, Ic, Ic_inv, grasp, delivered, np.empty(RK4_WORK))
+    return xn

@@ -13,7 +13,9 @@ from pettingzoo import ParallelEnv
 from coopmanip_env.actuation import SATURATION_MODES
 from coopmanip_env.dynamics import STATE_DIM, com_form
 from coopmanip_env.observation import OBS, OBS_DIM
-from coopmanip_env.plant import DIAG_DIM, NOISE_DIM, REF_DIM, env_step, observe, validate_commands
+from coopmanip_env.plant import (
+    DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, observe, pack_params, transition, validate_commands,
+)
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, make_scenario
 from coopmanip_env.so3 import expm_so3, rot_to_quat
 from coopmanip_env.trajectory import Lemniscate, lemniscate_eval
@@ -123,6 +125,7 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         self._fault_agents = np.array([e.agent for e in cfg.faults], dtype=np.int64)
         self._fault_lams = np.array([e.efficiency for e in cfg.faults], dtype=float).reshape(-1, 6)
         self._tol = 1e-9 * cfg.dt
+        self._params = pack_params(cfg)  # constant plant data, packed for the compiled step
         traj = cfg.trajectory
         # the default trajectory is evaluated inside the compiled step; others in Python
         self._traj_params = np.ascontiguousarray(traj.packed) if isinstance(traj, Lemniscate) else np.zeros(0)
@@ -234,8 +237,23 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         return np.array([self._noise() for _ in range(n_steps)]).reshape(n_steps, NOISE_DIM)
 
     def _validate(self, actions: dict) -> np.ndarray:
+        """The actions as a fresh (N, 6) float64 array in agent order (finiteness is checked by
+        :meth:`step`, clipping and scaling of normalized actions done by the compiled step,
+        :func:`coopmanip_env.plant.transition`)."""
         if self._done:
             raise EpisodeEndedError("the episode has ended (or reset() was never called): call reset() before step()")
+        # fast path: a plain dict of float64 (6,) arrays naming every agent
+        if actions.__class__ is dict and len(actions) == len(self.possible_agents):
+            try:
+                arrs = [actions[a] for a in self.possible_agents]
+            except (KeyError, TypeError):
+                arrs = None
+            if arrs is not None:
+                for a in arrs:
+                    if a.__class__ is not np.ndarray or a.dtype is not _F64 or a.shape != _SHAPE6:
+                        break
+                else:
+                    return np.array(arrs)
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict {{agent_name: (6,) array}}, got {type(actions).__name__}")
         n = self.config.n_agents
@@ -256,52 +274,33 @@ class CoopManipEnv(ParallelEnv, EzPickle):
             if a.shape != (6,):
                 raise ActionError(f"action of {name} must have shape (6,) [f_x, f_y, f_z, t_x, t_y, t_z], got shape {a.shape}")
             u[self._index[name]] = a
-        bad = validate_commands(u)
-        if bad >= 0:
-            name = self.possible_agents[bad]
-            raise ActionError(f"action of {name} must be finite (no NaN or inf), got {u[bad].tolist()}")
-        if self.config.action_mode == "normalized":
-            np.clip(u, -1.0, 1.0, out=u)
-            u *= self._scale
         return u
 
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
-        u_cmd = self._validate(actions)
+        u = self._validate(actions)
         cfg = self.config
-        n = cfg.n_agents
+        n = u.shape[0]
         k = self._k
         t1 = (k + 1) * cfg.dt
         ref_given = self._empty if self._traj_params.shape[0] else self._packed_reference(t1)
         obs_arr = np.empty((n, OBS_DIM))
-        wrench = np.empty((2, n, 6))
+        wrenches = np.empty((4 * n, 6))  # rows: commanded, produced, delivered, dead zone (N each)
         diag = np.empty(DIAG_DIM)
-        status = env_step(
-            self._x, u_cmd, self._lam, self._limits, self._mode, k, cfg.dt, cfg.physics_substeps, self._body,
-            self._grasp, self._fault_times, self._fault_agents, self._fault_lams, self._next_fault,
-            self._noise_std, self._noise(), self._traj_params, ref_given, self._inv_scale2, obs_arr, wrench, diag,
-        )
+        bad = validate_commands(u)  # before the noise draw: a refused step consumes nothing
+        if bad >= 0:
+            raise ActionError(f"action of {self.possible_agents[bad]} must be finite (no NaN or inf), got {u[bad].tolist()}")
+        code, r = transition(self._params, self._x, self._lam, self._next_fault, self._fault_times, self._fault_agents,
+                             self._fault_lams, k, u, self._noise(), ref_given, wrenches, obs_arr, diag)
         self._k = k + 1
-        p_err = diag[0]
-        reason = None
-        if status != 0:
-            reason = "non-finite state (the simulation diverged); the state is the last finite one"
-        elif p_err > cfg.max_position_error:
-            reason = f"position error {p_err:.3g} m exceeds max_position_error = {cfg.max_position_error} m"
-        else:
-            x = self._x
-            speed = max(_norm3(x[7:10]), _norm3(x[10:13]))
-            if speed > cfg.max_speed:
-                reason = f"speed {speed:.3g} (|v| m/s or |w| rad/s) exceeds max_speed = {cfg.max_speed}"
-        r = -(self._rw[0] * p_err + self._rw[1] * diag[1] + self._rw[2] * diag[8])
-        terminated = reason is not None
+        terminated = code != 0
         truncated = (not terminated) and self._k >= self.max_steps
-        obs, infos = self._package(t1, obs_arr, u_cmd, wrench, diag)
+        obs, infos = self._package_rows(t1, obs_arr, wrenches, diag)
         agents = self.agents
-        r = float(r)
         rewards = dict.fromkeys(agents, r)
         terms = dict.fromkeys(agents, terminated)
         truncs = dict.fromkeys(agents, truncated)
         if terminated:
+            reason = self._termination_reason(code, diag)
             for a in agents:
                 infos[a]["termination_reason"] = reason
         if terminated or truncated:
@@ -311,35 +310,62 @@ class CoopManipEnv(ParallelEnv, EzPickle):
             self.render()
         return obs, rewards, terms, truncs, infos
 
+    def _termination_reason(self, code: int, diag: np.ndarray) -> str:
+        cfg = self.config
+        if code == TERM_NONFINITE:
+            return "non-finite state (the simulation diverged); the state is the last finite one"
+        if code == TERM_POSITION:
+            return f"position error {diag[0]:.3g} m exceeds max_position_error = {cfg.max_position_error} m"
+        x = self._x
+        speed = max(_norm3(x[7:10]), _norm3(x[10:13]))
+        return f"speed {speed:.3g} (|v| m/s or |w| rad/s) exceeds max_speed = {cfg.max_speed}"
+
     def _packed_reference(self, t: float) -> np.ndarray:
         p, R, v, w, a, al = self._reference(t)
         return np.concatenate([p, R.ravel(), v, w, a, al])
 
     def _package(self, t: float, obs_arr: np.ndarray, commanded: np.ndarray, wrench: np.ndarray, diag: np.ndarray) -> tuple[dict, dict]:
         """Per-agent dicts from the step's arrays (views: one allocation per array, not per agent)."""
-        produced = wrench[0]
-        delivered = wrench[1]
-        dead = commanded - produced
-        self._last = (commanded, produced, delivered)
+        n = commanded.shape[0]
+        rows = np.empty((4 * n, 6))
+        rows[0:n] = commanded
+        rows[n : 3 * n] = wrench.reshape(2 * n, 6)
+        rows[3 * n :] = commanded - wrench[0]
+        return self._package_rows(t, obs_arr, rows, diag)
+
+    @property
+    def _last(self) -> tuple:
+        """(commanded, produced, delivered) of the last step, each (N, 6) (the renderer reads them)."""
+        w = self._wrench_rows
+        n = w.shape[0] // 4
+        return w[0:n], w[n : 2 * n], w[2 * n : 3 * n]
+
+    def _package_rows(self, t: float, obs_arr: np.ndarray, wrenches: np.ndarray, diag: np.ndarray) -> tuple[dict, dict]:
+        """:meth:`_package` for the (4 N, 6) wrench rows of :func:`coopmanip_env.plant.transition`
+        (commanded, produced, delivered, dead zone): every dict value is a view of a step array."""
+        names = self.possible_agents
+        n = len(names)
+        self._wrench_rows = wrenches
+        rows = list(wrenches)
         pn = float(diag[0])
         sn = float(diag[1])
         pe = diag[2:5]
         se = diag[5:8]
-        obs = {}
-        infos = {}
-        for i, a in enumerate(self.possible_agents):
-            obs[a] = obs_arr[i]
-            infos[a] = {
+        obs = dict(zip(names, obs_arr))
+        infos = {
+            a: {
                 "t": t,
-                "commanded": commanded[i],
-                "produced": produced[i],
-                "delivered": delivered[i],
-                "dead_zone": dead[i],
+                "commanded": rows[i],
+                "produced": rows[n + i],
+                "delivered": rows[2 * n + i],
+                "dead_zone": rows[3 * n + i],
                 "position_error": pn,
                 "orientation_error": sn,
                 "p_error": pe,
                 "sigma_error": se,
             }
+            for i, a in enumerate(names)
+        }
         return obs, infos
 
     def state(self) -> np.ndarray:
@@ -373,6 +399,10 @@ class CoopManipEnv(ParallelEnv, EzPickle):
 
     def __getstate__(self) -> dict:  # EzPickle rebuilds from the constructor arguments
         return EzPickle.__getstate__(self)
+
+
+_F64 = np.dtype(np.float64)
+_SHAPE6 = (6,)
 
 
 def _norm3(a: np.ndarray) -> float:

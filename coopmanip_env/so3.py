@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip_env._jit import njit
+from coopmanip_env._jit import njit, njit_inline
 
 
 @njit
@@ -30,52 +30,80 @@ def skew(a: np.ndarray) -> np.ndarray:
 
 
 @njit
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two (3,) vectors (allocation-light, numba friendly)."""
-    out = np.empty(3)
+def cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out <- a x b`` for (3,) vectors (out must not alias a or b)."""
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two (3,) vectors (allocation-light, numba friendly)."""
+    out = np.empty(3)
+    cross_into(a, b, out)
     return out
 
 
 @njit
-def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Small dense product A @ B by loops (numba's ``@`` calls BLAS, slow for 3x3 and 6x6)."""
+def mm_into(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
+    """``C <- A @ B`` by loops, into a preallocated C (must not alias A or B)."""
     n, k = A.shape
     m = B.shape[1]
-    C = np.zeros((n, m))
     for i in range(n):
+        for j in range(m):
+            C[i, j] = 0.0
         for l in range(k):
             a = A[i, l]
             if a != 0.0:
                 for j in range(m):
                     C[i, j] += a * B[l, j]
+
+
+@njit
+def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Small dense product A @ B by loops (numba's ``@`` calls BLAS, slow for 3x3 and 6x6)."""
+    C = np.empty((A.shape[0], B.shape[1]))
+    mm_into(A, B, C)
     return C
 
 
 @njit
-def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Small dense product A @ x by loops."""
+def mv_into(A: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    """``y <- A @ x`` by loops, into a preallocated y (must not alias x)."""
     n, k = A.shape
-    y = np.zeros(n)
     for i in range(n):
         s = 0.0
         for l in range(k):
             s += A[i, l] * x[l]
         y[i] = s
+
+
+@njit
+def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Small dense product A @ x by loops."""
+    y = np.empty(A.shape[0])
+    mv_into(A, x, y)
     return y
+
+
+@njit
+def mtv_into(A: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    """``y <- A.T @ x`` by loops, into a preallocated y (must not alias x)."""
+    n, k = A.shape
+    for i in range(k):
+        y[i] = 0.0
+    for l in range(n):
+        xl = x[l]
+        for i in range(k):
+            y[i] += A[l, i] * xl
 
 
 @njit
 def mtv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Small dense product A.T @ x by loops."""
-    n, k = A.shape
-    y = np.zeros(k)
-    for l in range(n):
-        xl = x[l]
-        for i in range(k):
-            y[i] += A[l, i] * xl
+    y = np.empty(A.shape[1])
+    mtv_into(A, x, y)
     return y
 
 
@@ -102,56 +130,302 @@ def inv3(A: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Jacobi sweeps of :func:`eigh4_into` before it gives up (a 4x4 converges in ~4-6).
+_JACOBI_SWEEPS = 50
+
+
+@njit
+def eigh4_into(A: np.ndarray, w: np.ndarray, V: np.ndarray, want_vectors: bool) -> None:
+    """Eigendecomposition of a symmetric 4x4 matrix (cyclic Jacobi), no allocation.
+
+    Reads the upper triangle of ``A`` (4, 4) (not modified); writes the eigenvalues in ascending
+    order into ``w`` (4,) and, if ``want_vectors``, the orthonormal eigenvectors as the columns
+    of ``V`` (4, 4), as ``np.linalg.eigh`` (``A V = V diag(w)``); V is scratch otherwise. Each
+    rotation annihilates one off-diagonal entry (the stable form of Numerical Recipes
+    ``jacobi``); the sweeps stop when the off-diagonal part is zero to working precision, where
+    the eigenvalues are accurate to a few ulps of ``||A||`` (like LAPACK's).
+    """
+    a00, a01, a02, a03 = A[0, 0], A[0, 1], A[0, 2], A[0, 3]
+    a11, a12, a13 = A[1, 1], A[1, 2], A[1, 3]
+    a22, a23 = A[2, 2], A[2, 3]
+    a33 = A[3, 3]
+    # work in a local symmetric copy (upper triangle used)
+    M = np.empty((4, 4))
+    M[0, 0], M[0, 1], M[0, 2], M[0, 3] = a00, a01, a02, a03
+    M[1, 1], M[1, 2], M[1, 3] = a11, a12, a13
+    M[2, 2], M[2, 3] = a22, a23
+    M[3, 3] = a33
+    for i in range(4):
+        for j in range(4):
+            V[i, j] = 1.0 if i == j else 0.0
+    d0, d1, d2, d3 = a00, a11, a22, a33
+    d = np.empty(8)  # d (4) and the accumulated updates z (4)
+    d[0], d[1], d[2], d[3] = d0, d1, d2, d3
+    bsum0, bsum1, bsum2, bsum3 = d0, d1, d2, d3
+    for sweep in range(_JACOBI_SWEEPS):
+        off = abs(M[0, 1]) + abs(M[0, 2]) + abs(M[0, 3]) + abs(M[1, 2]) + abs(M[1, 3]) + abs(M[2, 3])
+        if off == 0.0:
+            break
+        tresh = 0.2 * off / 16.0 if sweep < 3 else 0.0
+        for k in range(4):
+            d[4 + k] = 0.0
+        for p in range(3):
+            for q in range(p + 1, 4):
+                apq = M[p, q]
+                g = 100.0 * abs(apq)
+                if sweep > 3 and abs(d[p]) + g == abs(d[p]) and abs(d[q]) + g == abs(d[q]):
+                    M[p, q] = 0.0
+                elif abs(apq) > tresh:
+                    h = d[q] - d[p]
+                    if abs(h) + g == abs(h):
+                        t = apq / h
+                    else:
+                        theta = 0.5 * h / apq
+                        t = 1.0 / (abs(theta) + np.sqrt(1.0 + theta * theta))
+                        if theta < 0.0:
+                            t = -t
+                    c = 1.0 / np.sqrt(1.0 + t * t)
+                    s = t * c
+                    tau = s / (1.0 + c)
+                    h = t * apq
+                    d[4 + p] -= h
+                    d[4 + q] += h
+                    d[p] -= h
+                    d[q] += h
+                    M[p, q] = 0.0
+                    for j in range(p):
+                        g1 = M[j, p]
+                        h1 = M[j, q]
+                        M[j, p] = g1 - s * (h1 + g1 * tau)
+                        M[j, q] = h1 + s * (g1 - h1 * tau)
+                    for j in range(p + 1, q):
+                        g1 = M[p, j]
+                        h1 = M[j, q]
+                        M[p, j] = g1 - s * (h1 + g1 * tau)
+                        M[j, q] = h1 + s * (g1 - h1 * tau)
+                    for j in range(q + 1, 4):
+                        g1 = M[p, j]
+                        h1 = M[q, j]
+                        M[p, j] = g1 - s * (h1 + g1 * tau)
+                        M[q, j] = h1 + s * (g1 - h1 * tau)
+                    if want_vectors:
+                        for j in range(4):
+                            g1 = V[j, p]
+                            h1 = V[j, q]
+                            V[j, p] = g1 - s * (h1 + g1 * tau)
+                            V[j, q] = h1 + s * (g1 - h1 * tau)
+        bsum0 += d[4]
+        bsum1 += d[5]
+        bsum2 += d[6]
+        bsum3 += d[7]
+        d[0], d[1], d[2], d[3] = bsum0, bsum1, bsum2, bsum3
+    # ascending order (insertion sort of 4, columns of V along)
+    for i in range(4):
+        w[i] = d[i]
+    for i in range(1, 4):
+        j = i
+        while j > 0 and w[j - 1] > w[j]:
+            w[j - 1], w[j] = w[j], w[j - 1]
+            if want_vectors:
+                for r in range(4):
+                    V[r, j - 1], V[r, j] = V[r, j], V[r, j - 1]
+            j -= 1
+
+
+@njit
+def eigh4(A: np.ndarray) -> tuple:
+    """(w (4,), V (4, 4)) of a symmetric 4x4 matrix: :func:`eigh4_into`, as ``np.linalg.eigh``."""
+    w = np.empty(4)
+    V = np.empty((4, 4))
+    eigh4_into(A, w, V, True)
+    return w, V
+
+
+@njit
+def eigvalsh4(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues (4,) ascending of a symmetric 4x4 matrix (:func:`eigh4_into` without vectors)."""
+    w = np.empty(4)
+    eigh4_into(A, w, np.empty((4, 4)), False)
+    return w
+
+
+@njit
+def lu_factor_into(A: np.ndarray, LU: np.ndarray, piv: np.ndarray) -> bool:
+    """LU factorisation with partial pivoting of a small square A (n, n) into LU (n, n) and the
+    row permutation piv (n,) int; False if A is singular (a zero pivot). No allocation."""
+    n = A.shape[0]
+    for i in range(n):
+        piv[i] = i
+        for j in range(n):
+            LU[i, j] = A[i, j]
+    for k in range(n):
+        p = k
+        big = abs(LU[k, k])
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > big:
+                big = abs(LU[i, k])
+                p = i
+        if big == 0.0:
+            return False
+        if p != k:
+            for j in range(n):
+                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+            piv[k], piv[p] = piv[p], piv[k]
+        inv = 1.0 / LU[k, k]
+        for i in range(k + 1, n):
+            f = LU[i, k] * inv
+            LU[i, k] = f
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    LU[i, j] -= f * LU[k, j]
+    return True
+
+
+@njit
+def lu_solve_into(LU: np.ndarray, piv: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x (n,) <- A^-1 b from :func:`lu_factor_into` (x must not alias b)."""
+    n = LU.shape[0]
+    for i in range(n):
+        s = b[piv[i]]
+        for j in range(i):
+            s -= LU[i, j] * x[j]
+        x[i] = s
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for j in range(i + 1, n):
+            s -= LU[i, j] * x[j]
+        x[i] = s / LU[i, i]
+
+
+@njit
+def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(A, b)`` for a small square A (n, n) and b (n,) by LU with partial
+    pivoting (no LAPACK call); raises ``np.linalg.LinAlgError`` if A is singular."""
+    n = A.shape[0]
+    LU = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    if not lu_factor_into(A, LU, piv):
+        raise np.linalg.LinAlgError("Matrix is singular.")
+    x = np.empty(n)
+    lu_solve_into(LU, piv, b, x)
+    return x
+
+
+@njit_inline
+def quat_to_rot9(q0: float, q1: float, q2: float, q3: float) -> tuple:
+    """:func:`quat_to_rot` of [q0, q1, q2, q3] as a row-major 9-tuple (the quaternion is normalised first)."""
+    n = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    w, x, y, z = q0 / n, q1 / n, q2 / n, q3 / n
+    return (
+        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
+    )
+
+
+@njit
+def quat_to_rot_into(q0: float, q1: float, q2: float, q3: float, R: np.ndarray) -> None:
+    """``R <- quat_to_rot([q0, q1, q2, q3])`` (3, 3), preallocated; the quaternion is normalised first."""
+    R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2] = quat_to_rot9(q0, q1, q2, q3)
+
+
 @njit
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
     """Unit quaternion [w, x, y, z] -> rotation matrix (3, 3). The input is normalised first."""
-    n = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    w, x, y, z = q[0] / n, q[1] / n, q[2] / n, q[3] / n
     R = np.empty((3, 3))
-    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    R[0, 1] = 2.0 * (x * y - w * z)
-    R[0, 2] = 2.0 * (x * z + w * y)
-    R[1, 0] = 2.0 * (x * y + w * z)
-    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    R[1, 2] = 2.0 * (y * z - w * x)
-    R[2, 0] = 2.0 * (x * z - w * y)
-    R[2, 1] = 2.0 * (y * z + w * x)
-    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    quat_to_rot_into(q[0], q[1], q[2], q[3], R)
     return R
+
+
+@njit_inline
+def rot9_to_quat4(R: tuple) -> tuple:
+    """Rotation matrix as a row-major 9-tuple -> unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = R
+    tr = R00 + R11 + R22
+    if tr > 0.0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q0 = 0.25 * s
+        q1 = (R21 - R12) / s
+        q2 = (R02 - R20) / s
+        q3 = (R10 - R01) / s
+    elif R00 > R11 and R00 > R22:
+        s = 2.0 * np.sqrt(1.0 + R00 - R11 - R22)
+        q0 = (R21 - R12) / s
+        q1 = 0.25 * s
+        q2 = (R01 + R10) / s
+        q3 = (R02 + R20) / s
+    elif R11 > R22:
+        s = 2.0 * np.sqrt(1.0 + R11 - R00 - R22)
+        q0 = (R02 - R20) / s
+        q1 = (R01 + R10) / s
+        q2 = 0.25 * s
+        q3 = (R12 + R21) / s
+    else:
+        s = 2.0 * np.sqrt(1.0 + R22 - R00 - R11)
+        q0 = (R10 - R01) / s
+        q1 = (R02 + R20) / s
+        q2 = (R12 + R21) / s
+        q3 = 0.25 * s
+    if q0 < 0.0:
+        q0 *= -1.0
+        q1 *= -1.0
+        q2 *= -1.0
+        q3 *= -1.0
+    n = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    return q0 / n, q1 / n, q2 / n, q3 / n
+
+
+@njit_inline
+def skew9(a0: float, a1: float, a2: float) -> tuple:
+    """:func:`skew` of (a0, a1, a2) as a row-major 9-tuple."""
+    return 0.0, -a2, a1, a2, 0.0, -a0, -a1, a0, 0.0
+
+
+@njit_inline
+def rot9(R: np.ndarray) -> tuple:
+    """A (3, 3) matrix as a row-major 9-tuple."""
+    return R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2]
+
+
+@njit_inline
+def mm9(A: tuple, B: tuple) -> tuple:
+    """Product of two 3x3 matrices given as row-major 9-tuples (the order of :func:`mm`)."""
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = A
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = B
+    return (
+        a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21, a00 * b02 + a01 * b12 + a02 * b22,
+        a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21, a10 * b02 + a11 * b12 + a12 * b22,
+        a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21, a20 * b02 + a21 * b12 + a22 * b22,
+    )
+
+
+@njit_inline
+def t9(A: tuple) -> tuple:
+    """Transpose of a 3x3 matrix given as a row-major 9-tuple."""
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = A
+    return a00, a10, a20, a01, a11, a21, a02, a12, a22
+
+
+@njit_inline
+def mrp9(R: tuple) -> tuple:
+    """:func:`rot_to_mrp` of a rotation given as a row-major 9-tuple, as (s0, s1, s2)."""
+    q0, q1, q2, q3 = rot9_to_quat4(R)  # w >= 0
+    d = 1.0 + q0
+    return q1 / d, q2 / d, q3 / d
+
+
+@njit
+def rot_to_quat4(R: np.ndarray) -> tuple:
+    """Rotation matrix (3, 3) -> unit quaternion as a tuple (w, x, y, z) with w >= 0 (Shepperd's method)."""
+    return rot9_to_quat4(rot9(R))
 
 
 @njit
 def rot_to_quat(R: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) -> unit quaternion [w, x, y, z] with w >= 0 (Shepperd's method)."""
     q = np.empty(4)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0.0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q[0] = 0.25 * s
-        q[1] = (R[2, 1] - R[1, 2]) / s
-        q[2] = (R[0, 2] - R[2, 0]) / s
-        q[3] = (R[1, 0] - R[0, 1]) / s
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q[0] = (R[2, 1] - R[1, 2]) / s
-        q[1] = 0.25 * s
-        q[2] = (R[0, 1] + R[1, 0]) / s
-        q[3] = (R[0, 2] + R[2, 0]) / s
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q[0] = (R[0, 2] - R[2, 0]) / s
-        q[1] = (R[0, 1] + R[1, 0]) / s
-        q[2] = 0.25 * s
-        q[3] = (R[1, 2] + R[2, 1]) / s
-    else:
-        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q[0] = (R[1, 0] - R[0, 1]) / s
-        q[1] = (R[0, 2] + R[2, 0]) / s
-        q[2] = (R[1, 2] + R[2, 1]) / s
-        q[3] = 0.25 * s
-    if q[0] < 0.0:
-        q *= -1.0
-    return q / np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    q[0], q[1], q[2], q[3] = rot_to_quat4(R)
+    return q
 
 
 @njit
@@ -165,28 +439,46 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit
-def quat_exp(phi: np.ndarray) -> np.ndarray:
-    """Rotation vector phi (3,) [rad] -> unit quaternion of the rotation exp([phi]x)."""
-    angle = np.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
-    q = np.empty(4)
+@njit_inline
+def quat_exp4(phi0: float, phi1: float, phi2: float) -> tuple:
+    """Rotation vector (phi0, phi1, phi2) [rad] -> unit quaternion (w, x, y, z) of exp([phi]x)."""
+    angle = np.sqrt(phi0 * phi0 + phi1 * phi1 + phi2 * phi2)
     half = 0.5 * angle
-    q[0] = np.cos(half)
     # sin(half)/angle, with its Taylor series near zero to avoid 0/0
     if angle < 1e-8:
         k = 0.5 - angle * angle / 48.0
     else:
         k = np.sin(half) / angle
-    q[1] = k * phi[0]
-    q[2] = k * phi[1]
-    q[3] = k * phi[2]
+    return np.cos(half), k * phi0, k * phi1, k * phi2
+
+
+@njit
+def quat_exp(phi: np.ndarray) -> np.ndarray:
+    """Rotation vector phi (3,) [rad] -> unit quaternion of the rotation exp([phi]x)."""
+    q = np.empty(4)
+    q[0], q[1], q[2], q[3] = quat_exp4(phi[0], phi[1], phi[2])
     return q
+
+
+@njit
+def expm_so3_into(phi0: float, phi1: float, phi2: float, R: np.ndarray) -> None:
+    """``R <- expm_so3([phi0, phi1, phi2])`` (3, 3), preallocated."""
+    q0, q1, q2, q3 = quat_exp4(phi0, phi1, phi2)
+    quat_to_rot_into(q0, q1, q2, q3, R)
 
 
 @njit
 def expm_so3(phi: np.ndarray) -> np.ndarray:
     """Rotation vector phi (3,) [rad] -> rotation matrix exp([phi]x) (Rodrigues' formula)."""
-    return quat_to_rot(quat_exp(phi))
+    R = np.empty((3, 3))
+    expm_so3_into(phi[0], phi[1], phi[2], R)
+    return R
+
+
+@njit
+def rot_to_mrp3(R: np.ndarray) -> tuple:
+    """:func:`rot_to_mrp` as a tuple (s0, s1, s2)."""
+    return mrp9(rot9(R))
 
 
 @njit
@@ -196,8 +488,9 @@ def rot_to_mrp(R: np.ndarray) -> np.ndarray:
     ``sigma = q_vec / (1 + q_w)`` with the quaternion sign chosen so that ``q_w >= 0``, which is
     exactly the choice of the set with ``|sigma| <= 1``.
     """
-    q = rot_to_quat(R)  # w >= 0
-    return q[1:4] / (1.0 + q[0])
+    s = np.empty(3)
+    s[0], s[1], s[2] = rot_to_mrp3(R)
+    return s
 
 
 @njit
@@ -216,9 +509,15 @@ def mrp_G(s: np.ndarray) -> np.ndarray:
 
     ``G(s) = (1 + s^T s)/2 I3 - [s]x + [s]x^2`` (erratum 2: the paper's printed form is wrong).
     """
-    S = skew(s)
+    S = skew9(s[0], s[1], s[2])
+    SS = mm9(S, S)
     s2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2]
-    return 0.5 * (1.0 + s2) * np.eye(3) - S + mm(S, S)
+    k = 0.5 * (1.0 + s2)
+    G = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            G[i, j] = ((k if i == j else k * 0.0) - S[3 * i + j]) + SS[3 * i + j]
+    return G
 
 
 @njit

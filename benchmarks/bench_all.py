@@ -1,0 +1,445 @@
+"""Every performance number of the project in one table (and benchmarks/results.json).
+
+    python benchmarks/bench_all.py [--quick] [--no-ppo] [--no-cold] [--parallel] [--json PATH]
+
+Measured (wall clock; medians over repetitions, with the spread where it says so):
+
+1. one PettingZoo ``step()`` of paper-1 with N = 4 (median, p10, p90) [us];
+2. the batched environment (coopmanip_env.vector.BatchedCoopManip): env-steps/s for
+   B = 1, 64, 1024, 4096 copies (one compiled call per batch step);
+3. closed-loop real-time factor (simulated s / wall s) of scenario 3 (paper-3) with the indirect
+   and the direct controller, through the public API (controllers.runner.simulate_api), the
+   compiled runner (simulate) and the batched compiled runner (simulate_batch), per core;
+4. stable-baselines3 PPO training steps/s on the batched env and on Pendulum-v1 (same PPO
+   settings, same number of parallel environments);
+5. first call: ``python -c "import coopmanip_env"``, and import + construct + reset + first step
+   in a fresh process, with the numba cache as found (cached) and with an empty temporary
+   NUMBA_CACHE_DIR (cold: everything compiled);
+6. peers measured the same way: a plain-numpy RK4 step of one 6-DoF rigid body with 4 wrenches
+   (written below, the "numpy peer"), and VMAS ``transport`` if ``import vmas`` works.
+
+Targets of the "fast core" issue are printed beside the numbers; they are reported, never asserted.
+The machine is shared: numbers are noisy, compare medians from the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+ROOT = HERE.parent
+if str(ROOT) not in sys.path:  # run from a checkout without installing
+    sys.path.insert(0, str(ROOT))
+
+TARGETS = {
+    "pettingzoo_step_us": ("<=", 20.0),
+    "batched_steps_per_s_B4096": (">=", 2_000_000.0),
+    "rtf_api_indirect": (">=", 200.0),
+    "rtf_batch_per_core_indirect": (">=", 5000.0),
+    "ppo_ratio_vs_pendulum": (">=", 1.0),
+}
+
+
+def _median_spread(ts: np.ndarray) -> dict:
+    p10, p50, p90 = np.percentile(ts, [10, 50, 90])
+    return {"median": float(p50), "p10": float(p10), "p90": float(p90), "n": int(len(ts))}
+
+
+# ------------------------------------------------------------------------------------------
+# 1. PettingZoo step
+# ------------------------------------------------------------------------------------------
+def bench_pettingzoo_step(n_steps: int, seed: int = 0) -> dict:
+    import coopmanip_env
+
+    env = coopmanip_env.parallel_env("paper-1", n_agents=4)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    acts = [{a: 0.05 * rng.standard_normal(6) for a in env.possible_agents} for _ in range(n_steps + 500)]
+    times = np.empty(n_steps)
+    perf = time.perf_counter
+    for k, act in enumerate(acts):
+        if not env.agents:
+            env.reset()
+        t0 = perf()
+        env.step(act)
+        t1 = perf()
+        if k >= 500:
+            times[k - 500] = t1 - t0
+    return _median_spread(times * 1e6)
+
+
+# ------------------------------------------------------------------------------------------
+# 2. batched environment
+# ------------------------------------------------------------------------------------------
+def bench_batched(sizes: tuple, parallel: bool, budget_s: float) -> dict:
+    try:
+        from coopmanip_env.vector import BatchedCoopManip
+    except ImportError:
+        return {"skipped": "coopmanip_env.vector not available"}
+    out = {}
+    for B in sizes:
+        core = BatchedCoopManip("paper-1", B, parallel=parallel)
+        core.reset(seed=0)
+        rng = np.random.default_rng(0)
+        a = 0.05 * rng.standard_normal((B, 4 * 6))
+        core.step(a)  # compile / warm
+        ts = []
+        t_end = time.perf_counter() + budget_s
+        while time.perf_counter() < t_end or len(ts) < 5:
+            t0 = time.perf_counter()
+            core.step(a)
+            ts.append(time.perf_counter() - t0)
+        ts = np.array(ts)
+        med = float(np.median(ts))
+        out[B] = {"steps_per_s": B / med, "step_us": med * 1e6, "p10_steps_per_s": B / float(np.percentile(ts, 90)),
+                  "p90_steps_per_s": B / float(np.percentile(ts, 10)), "repeats": int(len(ts))}
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 3. closed loop
+# ------------------------------------------------------------------------------------------
+def bench_closed_loop(controllers: tuple, api_duration: float, compiled_duration: float, batch_seeds: int, parallel: bool) -> dict:
+    from controllers import runner
+
+    out = {}
+    for ctrl in controllers:
+        res = {}
+        runner.simulate("paper-3", ctrl, seed=0, duration=0.5)  # compile / load
+        runner.simulate_api("paper-3", ctrl, seed=0, duration=0.5)
+        ts = []
+        for rep in range(3):
+            t0 = time.perf_counter()
+            runner.simulate_api("paper-3", ctrl, seed=rep, duration=api_duration)
+            ts.append(time.perf_counter() - t0)
+        res["api"] = {"rtf": api_duration / float(np.median(ts)), "sim_s": api_duration, "wall_s": float(np.median(ts))}
+        ts = []
+        for rep in range(3):
+            t0 = time.perf_counter()
+            runner.simulate("paper-3", ctrl, seed=rep, duration=compiled_duration)
+            ts.append(time.perf_counter() - t0)
+        res["compiled"] = {"rtf": compiled_duration / float(np.median(ts)), "sim_s": compiled_duration, "wall_s": float(np.median(ts))}
+        if hasattr(runner, "simulate_batch"):
+            runner.simulate_batch("paper-3", ctrl, seeds=[0, 1], duration=0.5, parallel=parallel)
+            ts = []
+            for rep in range(2):
+                t0 = time.perf_counter()
+                runner.simulate_batch("paper-3", ctrl, seeds=list(range(batch_seeds)), duration=compiled_duration, parallel=parallel)
+                ts.append(time.perf_counter() - t0)
+            wall = float(np.median(ts))
+            cores = (os.cpu_count() or 1) if parallel else 1
+            rtf = batch_seeds * compiled_duration / wall
+            res["batch"] = {"rtf": rtf, "rtf_per_core": rtf / cores, "seeds": batch_seeds, "sim_s": compiled_duration,
+                            "wall_s": wall, "cores": cores}
+        else:
+            res["batch"] = {"skipped": "controllers.runner.simulate_batch not available"}
+        out[ctrl] = res
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 4. SB3 PPO
+# ------------------------------------------------------------------------------------------
+def bench_ppo(total_steps: int, n_envs: int) -> dict:
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.env_util import make_vec_env
+    except ImportError as exc:
+        return {"skipped": f"stable-baselines3 not available ({exc})"}
+    try:
+        from coopmanip_env.vector import make_sb3_vec_env
+    except ImportError:
+        return {"skipped": "coopmanip_env.vector not available"}
+    torch.set_num_threads(1)
+    n_steps = max(8, total_steps // (2 * n_envs))  # two rollouts
+    kw = dict(n_steps=n_steps, batch_size=64, n_epochs=10, seed=0, device="cpu", verbose=0)
+
+    def run(make) -> float:
+        venv = make()
+        model = PPO("MlpPolicy", venv, **kw)
+        model.learn(n_steps * n_envs)  # warm-up rollout (compilation, torch init)
+        t0 = time.perf_counter()
+        model.learn(total_steps, reset_num_timesteps=False)
+        return total_steps / (time.perf_counter() - t0)
+
+    ours = run(lambda: make_sb3_vec_env("paper-1", n_envs, action_mode="normalized", max_cycles=500))
+    pend = run(lambda: make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0))
+    return {"coopmanip_steps_per_s": ours, "pendulum_steps_per_s": pend, "ratio": ours / pend, "total_steps": total_steps,
+            "n_envs": n_envs, "n_steps": n_steps, "batch_size": 64, "n_epochs": 10}
+
+
+# ------------------------------------------------------------------------------------------
+# 5. first call
+# ------------------------------------------------------------------------------------------
+FIRST_CALL = r"""
+import time
+t0 = time.perf_counter()
+import coopmanip_env
+t1 = time.perf_counter()
+env = coopmanip_env.parallel_env("paper-1", n_agents=4)
+t2 = time.perf_counter()
+obs, infos = env.reset(seed=0)
+t3 = time.perf_counter()
+env.step({a: env.action_space(a).sample() * 0.01 for a in env.agents})
+t4 = time.perf_counter()
+print(f"{t1 - t0:.4f} {t2 - t1:.4f} {t3 - t2:.4f} {t4 - t3:.4f}")
+"""
+
+FIRST_VECTOR_AND_RUNNER = r"""
+import time
+import numpy as np
+t0 = time.perf_counter()
+from coopmanip_env.vector import BatchedCoopManip
+core = BatchedCoopManip("paper-1", 4); core.reset(seed=0); core.step(np.zeros((4, 24)))
+t1 = time.perf_counter()
+from controllers.runner import simulate
+simulate("paper-3", "indirect", seed=0, duration=0.05)
+t2 = time.perf_counter()
+simulate("paper-3", "direct", seed=0, duration=0.05)
+t3 = time.perf_counter()
+print(f"{t1 - t0:.4f} {t2 - t1:.4f} {t3 - t2:.4f}")
+"""
+
+
+def _subprocess(code: str, cache_dir: str | None) -> list[float]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, env=env, cwd=str(ROOT))
+    return [float(v) for v in out.stdout.split()]
+
+
+def bench_first_call(cold: bool) -> dict:
+    out = {}
+    ts = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        _subprocess("import coopmanip_env", None)
+        ts.append(time.perf_counter() - t0)
+    out["python_import_s"] = float(np.median(ts))  # interpreter start included
+    imp, ctor, reset, step = _subprocess(FIRST_CALL, None)
+    out["cached"] = {"import_s": imp, "construct_s": ctor, "reset_s": reset, "step_s": step, "total_s": imp + ctor + reset + step}
+    if cold:
+        with tempfile.TemporaryDirectory() as tmp:
+            imp, ctor, reset, step = _subprocess(FIRST_CALL, tmp)
+            out["cold"] = {"import_s": imp, "construct_s": ctor, "reset_s": reset, "step_s": step, "total_s": imp + ctor + reset + step}
+            try:
+                vec, ind, dire = _subprocess(FIRST_VECTOR_AND_RUNNER, tmp)
+                out["cold"].update({"vector_env_s": vec, "runner_indirect_s": ind, "runner_direct_s": dire})
+            except subprocess.CalledProcessError:
+                out["cold"]["vector_env_s"] = None
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 6. peers
+# ------------------------------------------------------------------------------------------
+def _numpy_peer_derivative(x, m, r_b, Ic, Ic_inv, grasp, wrench):
+    """Plain-numpy rigid body (the peer): state [p, q, v, w], 4 wrenches at grasp points."""
+    q = x[3:7]
+    w0, x0, y0, z0 = q / np.linalg.norm(q)
+    R = np.array([[1 - 2 * (y0 * y0 + z0 * z0), 2 * (x0 * y0 - w0 * z0), 2 * (x0 * z0 + w0 * y0)],
+                  [2 * (x0 * y0 + w0 * z0), 1 - 2 * (x0 * x0 + z0 * z0), 2 * (y0 * z0 - w0 * x0)],
+                  [2 * (x0 * z0 - w0 * y0), 2 * (y0 * z0 + w0 * x0), 1 - 2 * (x0 * x0 + y0 * y0)]])
+    w = x[10:13]
+    f = wrench[:, 0:3].sum(axis=0)
+    t = wrench[:, 3:6].sum(axis=0) + np.cross(grasp @ R.T, wrench[:, 0:3]).sum(axis=0)
+    c = R @ r_b
+    t_c = t - np.cross(c, f)
+    wb = R.T @ w
+    wdot = R @ (Ic_inv @ (R.T @ t_c - np.cross(wb, Ic @ wb)))
+    vdot = f / m - np.cross(wdot, c) - np.cross(w, np.cross(w, c))
+    qdot = 0.5 * np.array([-w @ q[1:], q[0] * w[0] + w[1] * q[3] - w[2] * q[2], q[0] * w[1] + w[2] * q[1] - w[0] * q[3],
+                           q[0] * w[2] + w[0] * q[2] - w[1] * q[1]])
+    return np.concatenate([x[7:10], qdot, vdot, wdot])
+
+
+def _numpy_peer_rk4(x, dt, *args):
+    k1 = _numpy_peer_derivative(x, *args)
+    k2 = _numpy_peer_derivative(x + 0.5 * dt * k1, *args)
+    k3 = _numpy_peer_derivative(x + 0.5 * dt * k2, *args)
+    k4 = _numpy_peer_derivative(x + dt * k3, *args)
+    xn = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xn[3:7] /= np.linalg.norm(xn[3:7])
+    return xn
+
+
+def bench_numpy_peer(n_steps: int) -> dict:
+    rng = np.random.default_rng(0)
+    m = 100.0
+    r_b = np.array([0.02, -0.015, -0.48])
+    Ic = np.diag([17.0, 16.5, 17.1])
+    Ic_inv = np.linalg.inv(Ic)
+    grasp = rng.normal(size=(4, 3)) * 0.5
+    wrench = 0.05 * rng.normal(size=(4, 6))
+    x = np.zeros(13)
+    x[3] = 1.0
+    ts = np.empty(n_steps)
+    for k in range(n_steps):
+        t0 = time.perf_counter()
+        x = _numpy_peer_rk4(x, 0.01, m, r_b, Ic, Ic_inv, grasp, wrench)
+        ts[k] = time.perf_counter() - t0
+    return {"rk4_step_us": _median_spread(ts * 1e6)}
+
+
+def bench_vmas(sizes: tuple, budget_s: float) -> dict:
+    try:
+        import torch
+        import vmas
+    except Exception as exc:  # not installed, or broken
+        return {"skipped": f"vmas not importable ({type(exc).__name__}: {exc})"}
+    torch.set_num_threads(1)
+    out = {}
+    for B in sizes:
+        env = vmas.make_env("transport", num_envs=B, device="cpu", continuous_actions=True, seed=0, n_agents=4)
+        env.reset()
+        acts = [torch.zeros((B, 2)) for _ in env.agents]
+        env.step(acts)
+        ts = []
+        t_end = time.perf_counter() + budget_s
+        while time.perf_counter() < t_end or len(ts) < 5:
+            t0 = time.perf_counter()
+            env.step(acts)
+            ts.append(time.perf_counter() - t0)
+        med = float(np.median(ts))
+        out[B] = {"steps_per_s": B / med, "step_us": med * 1e6, "repeats": len(ts)}
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+def _fmt(v, unit=""):
+    if v is None:
+        return "n/a"
+    if isinstance(v, str):
+        return v
+    if abs(v) >= 1e5:
+        return f"{v:,.0f}{unit}"
+    if abs(v) >= 100:
+        return f"{v:.0f}{unit}"
+    return f"{v:.3g}{unit}"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="shorter runs (noisier)")
+    ap.add_argument("--no-ppo", action="store_true", help="skip the SB3 PPO comparison")
+    ap.add_argument("--no-cold", action="store_true", help="skip the cold-compile subprocess (30-90 s)")
+    ap.add_argument("--parallel", action="store_true", help="also measure the numba.prange kernels")
+    ap.add_argument("--json", default=str(HERE / "results.json"), help="where to write the results (default benchmarks/results.json)")
+    args = ap.parse_args(argv)
+    q = args.quick
+    t_start = time.perf_counter()
+    res: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform(),
+                             "processor": platform.processor() or platform.machine()},
+                 "note": "wall clock on a shared machine: medians, noisy"}
+    print("benchmarks (medians; shared machine, noisy)", flush=True)
+    res["pettingzoo_step_us"] = bench_pettingzoo_step(5000 if q else 20000)
+    print(f"  PettingZoo step: {res['pettingzoo_step_us']['median']:.1f} us", flush=True)
+    sizes = (1, 64, 1024, 4096)
+    res["batched"] = {"serial": bench_batched(sizes, False, 1.0 if q else 3.0)}
+    if args.parallel:
+        res["batched"]["parallel"] = bench_batched(sizes, True, 1.0 if q else 3.0)
+    print("  batched env done", flush=True)
+    res["closed_loop"] = bench_closed_loop(("indirect", "direct"), 5.0 if q else 20.0, 40.0 if q else 260.0, 2 if q else 4, False)
+    if args.parallel:
+        res["closed_loop_parallel_batch"] = {
+            c: bench_closed_loop((c,), 1.0, 40.0 if q else 260.0, 2 if q else 4, True)[c]["batch"] for c in ("indirect", "direct")}
+    print("  closed loop done", flush=True)
+    res["ppo"] = {"skipped": "--no-ppo"} if args.no_ppo else bench_ppo(2048 if q else 4096, 8)
+    print("  PPO done", flush=True)
+    res["first_call"] = bench_first_call(not args.no_cold)
+    res["peers"] = {"numpy_rk4": bench_numpy_peer(2000 if q else 10000), "vmas_transport": bench_vmas(sizes, 1.0 if q else 3.0)}
+    res["wall_s"] = time.perf_counter() - t_start
+    table = format_table(res)
+    print()
+    print(table)
+    res["table"] = table
+    pathlib.Path(args.json).write_text(json.dumps(res, indent=1, default=str))
+    print(f"\nwritten {args.json}")
+    return res
+
+
+def format_table(res: dict) -> str:
+    rows = []
+
+    def row(name, value, target_key=None, extra=""):
+        tgt = ""
+        if target_key in TARGETS:
+            op, t = TARGETS[target_key]
+            ok = value is not None and not isinstance(value, str) and (value <= t if op == "<=" else value >= t)
+            tgt = f"target {op} {_fmt(t)}: {'met' if ok else 'not met'}"
+        rows.append((name, _fmt(value) if not isinstance(value, str) else value, tgt, extra))
+
+    ps = res["pettingzoo_step_us"]
+    row("PettingZoo step(), N=4 [us] (median)", ps["median"], "pettingzoo_step_us", f"p10 {ps['p10']:.1f}, p90 {ps['p90']:.1f}")
+    peer = res["peers"]["numpy_rk4"]["rk4_step_us"]["median"]
+    row("  numpy peer: one RK4 step, 4 wrenches [us]", peer, None, f"PettingZoo step / peer = {ps['median'] / peer:.2f}")
+    for mode, data in res["batched"].items():
+        if "skipped" in data:
+            row(f"batched env ({mode})", data["skipped"])
+            continue
+        for B, d in data.items():
+            key = "batched_steps_per_s_B4096" if (B == 4096 and mode == "serial") else None
+            row(f"batched env ({mode}), B={B} [env-steps/s]", d["steps_per_s"], key,
+                f"{d['step_us']:.0f} us per batch step; numpy peer {1e6 / peer:,.0f}/s -> x{d['steps_per_s'] * peer / 1e6:.1f}")
+    vm = res["peers"]["vmas_transport"]
+    if "skipped" in vm:
+        row("  VMAS transport", vm["skipped"])
+    else:
+        ours = res["batched"]["serial"]
+        for B, d in vm.items():
+            ratio = ours[B]["steps_per_s"] / d["steps_per_s"] if B in ours else float("nan")
+            row(f"  VMAS transport, B={B} [env-steps/s]", d["steps_per_s"], None, f"ours / VMAS = {ratio:.2f}")
+    for ctrl, d in res["closed_loop"].items():
+        row(f"paper-3 {ctrl}: public API [x real time]", d["api"]["rtf"], "rtf_api_indirect" if ctrl == "indirect" else None,
+            f"{d['api']['sim_s']:.0f} s simulated")
+        row(f"paper-3 {ctrl}: compiled simulate [x real time]", d["compiled"]["rtf"], None, f"{d['compiled']['sim_s']:.0f} s simulated")
+        b = d["batch"]
+        if "skipped" in b:
+            row(f"paper-3 {ctrl}: simulate_batch", b["skipped"])
+        else:
+            row(f"paper-3 {ctrl}: simulate_batch per core [x real time]", b["rtf_per_core"],
+                "rtf_batch_per_core_indirect" if ctrl == "indirect" else None, f"{b['seeds']} seeds x {b['sim_s']:.0f} s, {b['cores']} core(s)")
+    for ctrl, b in res.get("closed_loop_parallel_batch", {}).items():
+        if "skipped" not in b:
+            row(f"paper-3 {ctrl}: simulate_batch(parallel) [x real time]", b["rtf"], None, f"per core {b['rtf_per_core']:.0f}")
+    ppo = res["ppo"]
+    if "skipped" in ppo:
+        row("SB3 PPO", ppo["skipped"])
+    else:
+        row("SB3 PPO on the batched env [steps/s]", ppo["coopmanip_steps_per_s"], None, f"{ppo['n_envs']} envs, {ppo['total_steps']} steps")
+        row("SB3 PPO on Pendulum-v1 [steps/s]", ppo["pendulum_steps_per_s"], None, "same PPO settings")
+        row("  ratio batched env / Pendulum", ppo["ratio"], "ppo_ratio_vs_pendulum")
+    fc = res["first_call"]
+    row("python -c 'import coopmanip_env' [s]", fc["python_import_s"], None, "interpreter start included")
+    c = fc["cached"]
+    row("cached: import + construct + reset + 1st step [s]", c["total_s"], None,
+        f"import {c['import_s']:.2f}, construct {c['construct_s']:.2f}, reset {c['reset_s']:.2f}, step {c['step_s']:.2f}")
+    if "cold" in fc:
+        c = fc["cold"]
+        row("cold (empty NUMBA_CACHE_DIR): import..1st step [s]", c["total_s"], None,
+            f"construct {c['construct_s']:.1f}, reset {c['reset_s']:.1f}, step {c['step_s']:.1f}")
+        if c.get("vector_env_s") is not None:
+            row("cold: + batched env first step [s]", c["vector_env_s"])
+            row("cold: + compiled runner, indirect / direct [s]", f"{c['runner_indirect_s']:.1f} / {c['runner_direct_s']:.1f}")
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    w2 = max(len(r[2]) for r in rows)
+    return "\n".join(f"{a:<{w0}}  {b:>{w1}}  {c_:<{w2}}  {d}" for a, b, c_, d in rows)
+
+
+if __name__ == "__main__":
+    main()

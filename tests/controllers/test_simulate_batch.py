@@ -1,0 +1,63 @@
+"""simulate_batch (many seeds in one compiled call) against simulate, seed by seed, and run_study."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers import reproduce
+from controllers.runner import simulate, simulate_batch
+from coopmanip_env.scenario import FaultEvent
+
+FAULTS = (FaultEvent(2.0, 1, 0.3), FaultEvent(2.0, 3, (0.3, 0.5, 1.0, 0.3, 0.5, 1.0)))
+TRACES = ("t", "position_error", "orientation_error", "commanded", "produced", "delivered", "theta_hat")
+
+
+def _same(a, b):
+    assert a.steps == b.steps and a.diverged == b.diverged and a.reason == b.reason
+    assert a.controller_alarm == b.controller_alarm and a.seed == b.seed
+    for key in TRACES:
+        assert np.array_equal(a.traces[key], b.traces[key]), key
+    ra, rb = a.record(), b.record()
+    assert ra.keys() == rb.keys()
+    for key in ra:  # NaN metrics when no step was taken
+        assert ra[key] == rb[key] or (ra[key] != ra[key] and rb[key] != rb[key]), key
+
+
+@pytest.mark.parametrize("controller", ["indirect", "direct", "direct-noproj", "nominal"])
+def test_batch_equals_simulate_seed_by_seed(controller):
+    kw = dict(duration=4.0, faults=FAULTS)
+    seeds = [3, 0, 7]
+    batch = simulate_batch("paper-3", controller, seeds=seeds, **kw)
+    assert [r.seed for r in batch] == seeds
+    for res, seed in zip(batch, seeds):
+        _same(res, simulate("paper-3", controller, seed=seed, **kw))
+    assert not np.array_equal(batch[0].traces["position_error"], batch[1].traces["position_error"])
+
+
+def test_batch_reports_divergence_per_run():
+    # one run diverges at the first command (no step), the others run: each as simulate reports it
+    kw = dict(duration=1.0, initial_twist=(0, 0, 0, 0, 0, 1e160))
+    batch = simulate_batch("paper-1", "indirect", seeds=[0, 1], **kw)
+    for res, seed in zip(batch, (0, 1)):
+        _same(res, simulate("paper-1", "indirect", seed=seed, **kw))
+        assert res.diverged and res.steps == 0
+    assert simulate_batch("paper-1", "indirect", seeds=[]) == []
+
+
+@pytest.mark.slow
+def test_parallel_batch_equals_serial():
+    kw = dict(duration=2.0, faults=FAULTS)
+    for a, b in zip(simulate_batch("paper-3", "direct", seeds=[1, 2, 3], **kw),
+                    simulate_batch("paper-3", "direct", seeds=[1, 2, 3], parallel=True, **kw)):
+        _same(a, b)
+
+
+def test_run_study_with_seeds_matches_single_runs(monkeypatch):
+    monkeypatch.setattr(reproduce, "SEED_CHUNK", 2)  # 3 seeds: one batch of 2 and a single run
+    records, kept = reproduce.run_study(["paper-2"], ["indirect"], seeds=3, keep_traces=[("paper-2", "indirect")],
+                                        progress=False, duration=2.0)
+    assert [r["seed"] for r in records] == [0, 1, 2]
+    for rec in records:
+        assert rec == simulate("paper-2", "indirect", seed=rec["seed"], duration=2.0).record()
+    _same(kept[("paper-2", "indirect")], simulate("paper-2", "indirect", seed=0, duration=2.0))
