@@ -40,6 +40,8 @@ HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
 if str(ROOT) not in sys.path:  # run from a checkout without installing
     sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from bench_step import FIRST_CALL, step_times  # noqa: E402  (the single-step benchmark, reused)
 
 TARGETS = {
     "pettingzoo_step_us": ("<=", 20.0),
@@ -59,23 +61,8 @@ def _median_spread(ts: np.ndarray) -> dict:
 # 1. PettingZoo step
 # ------------------------------------------------------------------------------------------
 def bench_pettingzoo_step(n_steps: int, seed: int = 0) -> dict:
-    import coopmanip_env
-
-    env = coopmanip_env.parallel_env("paper-1", n_agents=4)
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    acts = [{a: 0.05 * rng.standard_normal(6) for a in env.possible_agents} for _ in range(n_steps + 500)]
-    times = np.empty(n_steps)
-    perf = time.perf_counter
-    for k, act in enumerate(acts):
-        if not env.agents:
-            env.reset()
-        t0 = perf()
-        env.step(act)
-        t1 = perf()
-        if k >= 500:
-            times[k - 500] = t1 - t0
-    return _median_spread(times * 1e6)
+    """One PettingZoo step, N = 4: the measurement of bench_step.py (one definition)."""
+    return _median_spread(step_times(n_steps, 500, seed) * 1e6)
 
 
 # ------------------------------------------------------------------------------------------
@@ -183,19 +170,6 @@ def bench_ppo(total_steps: int, n_envs: int) -> dict:
 # ------------------------------------------------------------------------------------------
 # 5. first call
 # ------------------------------------------------------------------------------------------
-FIRST_CALL = r"""
-import time
-t0 = time.perf_counter()
-import coopmanip_env
-t1 = time.perf_counter()
-env = coopmanip_env.parallel_env("paper-1", n_agents=4)
-t2 = time.perf_counter()
-obs, infos = env.reset(seed=0)
-t3 = time.perf_counter()
-env.step({a: env.action_space(a).sample() * 0.01 for a in env.agents})
-t4 = time.perf_counter()
-print(f"{t1 - t0:.4f} {t2 - t1:.4f} {t3 - t2:.4f} {t4 - t3:.4f}")
-"""
 
 FIRST_VECTOR_AND_RUNNER = r"""
 import time
