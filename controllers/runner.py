@@ -20,6 +20,8 @@ import numpy as np
 
 from controllers.base import Prior, ScriptedPolicy
 from controllers.direct import DIVERGENCE_REASONS, DirectAdaptiveController, DirectGains, direct_command, direct_update
+from controllers.direct import THETA as THETA_DIRECT
+from controllers.indirect import THETA as THETA_INDIRECT
 from controllers.indirect import IndirectAdaptiveController, IndirectGains, indirect_command, indirect_update
 from controllers.nominal import NominalController
 from coopmanip_env._jit import njit
@@ -48,7 +50,8 @@ class RunResult:
     """Outcome of one closed-loop run: metrics (SPEC 7), divergence and per-step traces.
 
     traces: ``t`` (T,), ``position_error`` (T,) [m], ``orientation_error`` (T,),
-    ``commanded``/``produced``/``delivered`` (T, N, 6), ``theta_hat`` (T, N, 10) (each agent's
+    ``commanded``/``produced``/``delivered`` (T, N, 6), ``controller_state`` (T, N, S) (each agent's whole state vector ``s``: for the indirect
+    controller [xi, theta^, lambda^, rho^], for the direct one [theta^, r^]), ``theta_hat`` (T, N, 10) (each agent's
     inertial estimate), ``p_error`` (T, 3) — sample k is the state after step k.
     """
 
@@ -91,7 +94,7 @@ def _run(
     kind: int, params: np.ndarray, x: np.ndarray, lam: np.ndarray, next_fault: np.ndarray,
     fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, noise: np.ndarray, obs0: np.ndarray, S: np.ndarray, G: np.ndarray, LO: np.ndarray, HI: np.ndarray, EPS: np.ndarray,
     frozen: np.ndarray,
-    out_perr: np.ndarray, out_serr: np.ndarray, out_cmd: np.ndarray, out_wrench: np.ndarray, out_theta: np.ndarray,
+    out_perr: np.ndarray, out_serr: np.ndarray, out_cmd: np.ndarray, out_wrench: np.ndarray, out_state: np.ndarray,
 ) -> tuple:
     """One episode: the controller kernels of every agent and the environment's own step
     (:func:`coopmanip_env.plant.transition`), ``noise.shape[0]`` steps at most.
@@ -116,7 +119,6 @@ def _run(
     xi_sum = np.zeros(6)
     for i in range(n):
         xi_sum += S[i, 0:6]
-    th0 = 6 if kind == KIND_INDIRECT else 0
     dt = params[P_DT]
     for k in range(n_steps):
         # --- controller: update with the wrench produced over the last period, then command
@@ -148,8 +150,7 @@ def _run(
         out_serr[k] = diag[1]
         out_cmd[k] = wrenches[0:n]
         out_wrench[k] = wrenches[n : 3 * n].reshape((2, n, 6))
-        for i in range(n):
-            out_theta[k, i] = S[i, th0 : th0 + 10]
+        out_state[k] = S
         if code != 0:
             return k + 1, code
     return n_steps, 0
@@ -157,13 +158,13 @@ def _run(
 
 def _batch_body(
     kind, params, x, lam, next_fault, fault_times, fault_agents, fault_lams, noise, obs0, S, G, LO, HI, EPS, frozen,
-    out_perr, out_serr, out_cmd, out_wrench, out_theta, steps, codes,
+    out_perr, out_serr, out_cmd, out_wrench, out_state, steps, codes,
 ):
     """:func:`_run` for every run r (arrays with a leading run axis); ``steps``/``codes`` (R,) out."""
     for r in numba.prange(params.shape[0]):
         st, cd = _run(kind, params[r], x[r], lam[r], next_fault[r], fault_times[r], fault_agents[r], fault_lams[r], noise[r],
                       obs0[r], S[r], G[r], LO[r], HI[r], EPS[r], frozen[r], out_perr[r], out_serr[r], out_cmd[r], out_wrench[r],
-                      out_theta[r])
+                      out_state[r])
         steps[r] = st
         codes[r] = cd
 
@@ -225,8 +226,13 @@ def _prepare(scenario: ScenarioConfig | str, controller: str, seed: int, prior: 
     )
 
 
+def _theta_slice(ctrl: ScriptedPolicy) -> slice:
+    """Where theta^_i sits in an agent's state vector ``s`` (indirect: after xi; direct: first)."""
+    return THETA_INDIRECT if isinstance(ctrl, IndirectAdaptiveController) else THETA_DIRECT
+
+
 def _result(job: dict, steps: int, code: int, frozen: np.ndarray, perr: np.ndarray, serr: np.ndarray, cmd: np.ndarray,
-            wrench: np.ndarray, theta: np.ndarray) -> RunResult:
+            wrench: np.ndarray, state: np.ndarray) -> RunResult:
     cfg = job["cfg"]
     n = cfg.n_agents
     alarm = None
@@ -238,7 +244,8 @@ def _result(job: dict, steps: int, code: int, frozen: np.ndarray, perr: np.ndarr
     t = cfg.dt * np.arange(1, steps + 1)
     traces = {
         "t": t, "position_error": perr[:steps], "orientation_error": serr[:steps], "commanded": cmd[:steps],
-        "produced": wrench[:steps, 0], "delivered": wrench[:steps, 1], "theta_hat": theta[:steps],
+        "produced": wrench[:steps, 0], "delivered": wrench[:steps, 1], "controller_state": state[:steps],
+        "theta_hat": state[:steps, :, _theta_slice(job["ctrl"])],
     }
     metrics = compute_metrics(t, perr[:steps], serr[:steps], wrench[:steps, 1], cfg.dt) if steps else {}
     return RunResult(cfg.name, job["ctrl"].name, job["seed"], metrics, code != 0, _REASONS[code], steps, traces, alarm)
@@ -260,13 +267,13 @@ def simulate(
     serr = np.zeros(n_steps)
     cmd = np.zeros((n_steps, n, 6))
     wrench = np.zeros((n_steps, 2, n, 6))
-    theta = np.zeros((n_steps, n, 10))
+    state = np.zeros((n_steps, n, job["S"].shape[1]))
     frozen = np.zeros((n, 2), dtype=np.int64)
     steps, code = _run(
         job["kind"], job["params"], job["x"], job["lam"], job["next_fault"], *job["faults"], job["noise"], job["obs0"],
-        job["S"], job["G"], job["LO"], job["HI"], job["EPS"], frozen, perr, serr, cmd, wrench, theta,
+        job["S"], job["G"], job["LO"], job["HI"], job["EPS"], frozen, perr, serr, cmd, wrench, state,
     )
-    return _result(job, steps, code, frozen, perr, serr, cmd, wrench, theta)
+    return _result(job, steps, code, frozen, perr, serr, cmd, wrench, state)
 
 
 def _pad_faults(schedules: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -314,14 +321,14 @@ def simulate_batch(
     serr = np.zeros((R, n_steps))
     cmd = np.zeros((R, n_steps, n, 6))
     wrench = np.zeros((R, n_steps, 2, n, 6))
-    theta = np.zeros((R, n_steps, n, 10))
+    state = np.zeros((R, n_steps, n, stack["S"].shape[2]))
     frozen = np.zeros((R, n, 2), dtype=np.int64)
     steps = np.zeros(R, dtype=np.int64)
     codes = np.zeros(R, dtype=np.int64)
     kernel = _batch_parallel if parallel else _batch_serial
     kernel(kind, stack["params"], stack["x"], stack["lam"], stack["next_fault"], ft, fa, fl, stack["noise"], stack["obs0"],
-           stack["S"], stack["G"], stack["LO"], stack["HI"], stack["EPS"], frozen, perr, serr, cmd, wrench, theta, steps, codes)
-    return [_result(j, int(steps[r]), int(codes[r]), frozen[r], perr[r], serr[r], cmd[r], wrench[r], theta[r]) for r, j in enumerate(jobs)]
+           stack["S"], stack["G"], stack["LO"], stack["HI"], stack["EPS"], frozen, perr, serr, cmd, wrench, state, steps, codes)
+    return [_result(j, int(steps[r]), int(codes[r]), frozen[r], perr[r], serr[r], cmd[r], wrench[r], state[r]) for r, j in enumerate(jobs)]
 
 
 def simulate_api(
@@ -338,7 +345,7 @@ def simulate_api(
     ctrl = make_controller(controller, env, prior, gains) if isinstance(controller, str) else controller
     ctrl.reset(obs, infos)
     rec = MetricsRecorder(env.dt)
-    thetas = []
+    states = []
     reason = None
     steps = 0
     while env.agents:
@@ -349,13 +356,14 @@ def simulate_api(
         obs, rewards, terms, truncs, infos = env.step(actions)
         rec.record(infos)
         if hasattr(ctrl, "team"):
-            thetas.append(np.stack([a.theta_hat.copy() for a in ctrl.team]))
+            states.append(np.stack([a.s.copy() for a in ctrl.team]))
         steps += 1
         reason = next(iter(infos.values())).get("termination_reason")
     arrays = rec.as_arrays()
     traces = dict(arrays)
-    if thetas:
-        traces["theta_hat"] = np.stack(thetas)
+    if states:
+        traces["controller_state"] = np.stack(states)
+        traces["theta_hat"] = traces["controller_state"][:, :, _theta_slice(ctrl)]
     alarm = getattr(ctrl, "divergence_reason", None)
     metrics = rec.metrics() if steps else {}
     return RunResult(env.config.name, ctrl.name, seed, metrics, reason is not None, reason, steps, traces, alarm)

@@ -24,7 +24,6 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 import pytest
-from numba import njit
 
 from controllers.adaptation import bregman_divergence
 from controllers.base import default_prior
@@ -40,11 +39,10 @@ from controllers.indirect import (
     indirect_command,
     indirect_update,
 )
-from controllers.runner import _controller_arrays, make_controller, simulate
+from controllers.runner import _REASONS, make_controller, simulate, simulate_api
 from coopmanip_env.actuation import Hbar, grasp_map, rho_from
 from coopmanip_env.dynamics import PSEUDO_INERTIA_BASIS, coriolis_matrix, mass_matrix, regressor
 from coopmanip_env.env import CoopManipEnv
-from coopmanip_env.plant import DIAG_DIM, REF_DIM, env_step
 from coopmanip_env.scenario import PAPER_FAULT_TIME, FaultEvent, make_scenario
 from coopmanip_env.so3 import quat_to_rot
 
@@ -270,65 +268,20 @@ def test_predicted_wrench_aggregate(convergence_run):
 # ----------------------------------------------------------------------------------------
 # 3. Estimates in their boxes, J(theta^) PD, Hbar invertible
 # ----------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True)
-def _replay_loop(x, lam, limits, mode, dt, n_sub, body, grasp, ft, fa, fl, next_fault, noise_std, noise, traj,
-                 inv_scale2, obs0, S, G, LO, HI, EPS, max_pos, max_speed, out_states, out_cmd, out_produced):
-    """:func:`controllers.runner._loop` for the indirect controller, recording the whole state S
-    (and the commanded and produced wrenches) after every step."""
-    n_steps, n = noise.shape[0], obs0.shape[0]
-    obs, obs_prev, obs_next = obs0.copy(), obs0.copy(), np.empty_like(obs0)
-    u_cmd, wrench, diag, ref = np.empty((n, 6)), np.empty((2, n, 6)), np.empty(DIAG_DIM), np.zeros(REF_DIM)
-    xi_sum = np.zeros(6)
-    for i in range(n):
-        xi_sum += S[i, 0:6]
-    for k in range(n_steps):
-        if k > 0:
-            for i in range(n):
-                indirect_update(S[i], obs_prev[i], obs[i, 43:49], xi_sum, G[i], LO[i], HI[i], EPS[i], dt)
-            xi_sum[:] = 0.0
-            for i in range(n):
-                xi_sum += S[i, 0:6]
-        for i in range(n):
-            u_cmd[i] = indirect_command(S[i], obs[i], G[i])
-        if not np.all(np.isfinite(u_cmd)):
-            return k, 4
-        status = env_step(x, u_cmd, lam, limits, mode, k, dt, n_sub, body, grasp, ft, fa, fl, next_fault,
-                          noise_std, noise[k], traj, ref, inv_scale2, obs_next, wrench, diag)
-        obs_prev[:, :] = obs
-        obs[:, :] = obs_next
-        out_states[k] = S
-        out_cmd[k] = u_cmd
-        out_produced[k] = wrench[0]
-        if status != 0:
-            return k + 1, 1
-        if diag[0] > max_pos:
-            return k + 1, 2
-        if max(x[7] ** 2 + x[8] ** 2 + x[9] ** 2, x[10] ** 2 + x[11] ** 2 + x[12] ** 2) > max_speed * max_speed:
-            return k + 1, 3
-    return n_steps, 0
+#: the runner's termination codes by reason (0 = ran to the end, 2 = object lost, ...)
+_CODES = {reason: code for code, reason in _REASONS.items()}
 
 
-def replay(scenario, seed: int = 0, gains=None, python: bool = False, **overrides) -> dict:
-    """The compiled runner's loop (:func:`controllers.runner.simulate`) step for step, through the
-    same compiled kernels, but recording each agent's whole state (xi, theta^, lambda^, rho^).
-    ``python=True``: the same loop in Python calling the kernels one by one (slow; a check that
-    the compiled replay, whose cache could be stale, runs the current kernels)."""
+def replay(scenario, seed: int = 0, gains=None, **overrides) -> dict:
+    """A run of the compiled runner (:func:`controllers.runner.simulate`) with each agent's whole
+    state (xi, theta^, lambda^, rho^) after every step, and the bounds the agents were given."""
+    res = simulate(scenario, "indirect", seed=seed, gains=gains, **overrides)
     env = CoopManipEnv(scenario, **overrides)
-    cfg = env.config
-    obs, infos = env.reset(seed=seed)
     ctrl = make_controller("indirect", env, None, gains)
-    ctrl.reset(obs, infos)
-    S, G, LO, HI, EPS = _controller_arrays(ctrl)
-    n, n_steps = cfg.n_agents, env.max_steps
-    noise = env.noise_sequence(n_steps)
-    obs0 = np.stack([obs[a] for a in env.possible_agents])
-    states = np.zeros((n_steps, n, S.shape[1]))
-    cmd, produced = np.zeros((n_steps, n, 6)), np.zeros((n_steps, n, 6))
-    args = (env._x, env._lam, env._limits, env._mode, cfg.dt, cfg.physics_substeps, env._body, env._grasp,
-            env._fault_times, env._fault_agents, env._fault_lams, env._next_fault, env._noise_std, noise,
-            env._traj_params, env._inv_scale2, obs0, S, G, LO, HI, EPS, cfg.max_position_error, cfg.max_speed, states, cmd, produced)
-    steps, code = (_replay_loop.py_func if python else _replay_loop)(*args)
-    return {"states": states[:steps], "commanded": cmd[:steps], "produced": produced[:steps], "t": cfg.dt * np.arange(1, steps + 1), "lo": LO, "hi": HI, "eps": EPS, "steps": steps, "code": code, "cfg": cfg,
+    team = ctrl.team
+    return {"states": res.traces["controller_state"], "commanded": res.traces["commanded"], "produced": res.traces["produced"],
+            "t": res.traces["t"], "lo": np.stack([a.lo for a in team]), "hi": np.stack([a.hi for a in team]),
+            "eps": np.stack([a.eps for a in team]), "steps": res.steps, "code": _CODES[res.reason], "cfg": env.config,
             "lambda_min": ctrl.prior.lambda_min}
 
 
@@ -370,16 +323,15 @@ def test_estimates_stay_consistent_in_paper_scenarios(paper_replays, name):
         assert run["code"] == 0 and run["steps"] == run["cfg"].n_steps
 
 
-def test_replay_is_the_compiled_runner():
-    """The replay above is what :func:`simulate` runs (same kernels, same order): same theta^; and
-    its compiled form agrees with the kernels called one by one from Python."""
+def test_recorded_states_are_those_of_the_kernels_called_from_python():
+    """The compiled runner's recorded agent states equal those of the public-API loop, in which
+    the controller calls its kernels one by one from Python."""
     kw = dict(duration=8.0, faults=(FaultEvent(3.0, 1, 0.3),))
-    res = simulate("paper-3", seed=0, **kw)
-    rep = replay("paper-3", seed=0, **kw)
-    slow = replay("paper-3", seed=0, python=True, duration=1.0)
-    assert res.steps == rep["steps"] == 800 and slow["steps"] == 100
-    np.testing.assert_allclose(res.traces["theta_hat"], rep["states"][:, :, THETA], rtol=1e-10, atol=1e-10)
-    np.testing.assert_allclose(slow["states"], rep["states"][:100], rtol=1e-10, atol=1e-12)
+    fast = simulate("paper-3", "indirect", seed=0, **kw)
+    slow = simulate_api("paper-3", "indirect", seed=0, **kw)
+    assert fast.steps == slow.steps == 800
+    np.testing.assert_array_equal(fast.traces["controller_state"], slow.traces["controller_state"])
+    np.testing.assert_array_equal(fast.traces["theta_hat"], fast.traces["controller_state"][:, :, THETA])
 
 
 STRESS = IndirectGains(gamma=1e4, t_gain=50.0, upsilon=50.0)
