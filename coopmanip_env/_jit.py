@@ -48,13 +48,13 @@ if not os.environ.get("NUMBA_CACHE_DIR"):
 
 #: Decorator for hot-path kernels: nopython, cached on disk, no fastmath (bit-for-bit
 #: reproducibility matters more than the last few percent of speed).
-njit = numba.njit(cache=True, nogil=True)
+njit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 #: Decorator for the smallest kernels (a few lines of scalar arithmetic on the innermost loops):
 #: as :data:`njit`, and inlined into their compiled callers at numba IR level. A call between
 #: compiled functions costs ~50-150 ns (array arguments are reference counted on entry and exit),
 #: more than the arithmetic of such a kernel; inlining removes it. Keep these few and small (each
 #: call site compiles its own copy).
-njit_inline = numba.njit(cache=True, nogil=True, inline="always")
+njit_inline = numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
 
 __all__ = ["njit", "njit_inline", "cache_dir"]

@@ -32,34 +32,36 @@ def grasp_map(R: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 @njit_inline
-def actuate_into(
-    u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int, produced: np.ndarray, delivered: np.ndarray
+def actuate_rows(
+    u: np.ndarray, uo: int, lam: np.ndarray, limit: np.ndarray, lo: int, mode: int, out: np.ndarray, po: int, do: int, n: int,
 ) -> None:
-    """:func:`actuate` writing into preallocated ``produced`` and ``delivered`` (N, 6) (no allocation)."""
-    n = u_cmd.shape[0]
+    """:func:`actuate` on flat storage (no allocation, no views): commands in rows ``uo .. uo+n-1``
+    of ``u`` (rows, 6), efficiencies ``lam`` (N, 6), limits read row-major from ``limit[lo]``;
+    agent i's produced wrench goes to ``out[po + 6 i : po + 6 i + 6]`` and its delivered one to
+    ``out[do + 6 i : do + 6 i + 6]`` (``out`` 1-D)."""
     for i in range(n):
         for j in range(6):
-            lim = limit[i, j]
-            u = u_cmd[i, j]
+            lim = limit[lo + 6 * i + j]
+            c = u[uo + i, j]
             if mode == 1:
                 # clip the delivered wrench itself, so |delivered| <= limit holds exactly (clipping
                 # u at limit / lambda instead can overshoot the limit by one rounding error)
-                d = lam[i, j] * u
+                d = lam[i, j] * c
                 if d > lim:
                     d = lim
-                    u = lim / lam[i, j]
+                    c = lim / lam[i, j]
                 elif d < -lim:
                     d = -lim
-                    u = -lim / lam[i, j]
-                produced[i, j] = u
-                delivered[i, j] = d
+                    c = -lim / lam[i, j]
+                out[po + 6 * i + j] = c
+                out[do + 6 * i + j] = d
                 continue
-            if u > lim:
-                u = lim
-            elif u < -lim:
-                u = -lim
-            produced[i, j] = u
-            delivered[i, j] = lam[i, j] * u
+            if c > lim:
+                c = lim
+            elif c < -lim:
+                c = -lim
+            out[po + 6 * i + j] = c
+            out[do + 6 * i + j] = lam[i, j] * c
 
 
 @njit
@@ -79,10 +81,9 @@ def actuate(u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int) ->
     delivered : (N, 6) the wrench applied at the grasp point, ``Lambda_i u_i``.
     """
     n = u_cmd.shape[0]
-    produced = np.empty((n, 6))
-    delivered = np.empty((n, 6))
-    actuate_into(u_cmd, lam, limit, mode, produced, delivered)
-    return produced, delivered
+    out = np.empty(12 * n)
+    actuate_rows(u_cmd, 0, lam, np.ascontiguousarray(limit).ravel(), 0, mode, out, 0, 6 * n, n)
+    return out[: 6 * n].reshape((n, 6)), out[6 * n :].reshape((n, 6))
 
 
 @njit
@@ -106,6 +107,18 @@ def Y_rho(R: np.ndarray, u: np.ndarray) -> np.ndarray:
             for c in range(3):
                 Y[3 + r, 3 * j + c] = f * E[3 * r + c]
     return Y
+
+
+@njit
+def Y_rho_T_into(R: np.ndarray, u: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``out (9,) <- Y_rho(R, u)^T x`` for x (6,), without forming Y_rho (no allocation); the
+    arithmetic of ``mtv(Y_rho(R, u), x)``."""
+    R9 = rot9(R)
+    for j in range(3):
+        E = mm9(skew9(1.0 if j == 0 else 0.0, 1.0 if j == 1 else 0.0, 1.0 if j == 2 else 0.0), R9)
+        f = -u[j]
+        for c in range(3):
+            out[3 * j + c] = ((0.0 + (f * E[c]) * x[3]) + (f * E[3 + c]) * x[4]) + (f * E[6 + c]) * x[5]
 
 
 @njit_inline
@@ -138,9 +151,26 @@ def Hbar(R: np.ndarray, lam: np.ndarray, rho: np.ndarray) -> np.ndarray:
 
 
 @njit
-def Hbar_solve(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``Hbar(R, lam, rho)^-1 y`` by block forward substitution (no 6x6 inverse)."""
-    u = np.empty(6)
+def Hbar_mv_into(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
+    """``out (6,) <- Hbar(R, lam, rho) u`` without forming Hbar (no allocation); the arithmetic
+    of ``mv(Hbar(R, lam, rho), u)`` (out must not alias u)."""
+    R9 = rot9(R)
+    for j in range(3):
+        out[j] = 0.0 + lam[j] * u[j]
+    t0 = t1 = t2 = 0.0
+    for j in range(3):
+        q0, q1, q2 = _q_column(R9, rho, j)
+        t0 = t0 + q0 * u[j]
+        t1 = t1 + q1 * u[j]
+        t2 = t2 + q2 * u[j]
+    out[3] = t0 + lam[3] * u[3]
+    out[4] = t1 + lam[4] * u[4]
+    out[5] = t2 + lam[5] * u[5]
+
+
+@njit
+def Hbar_solve_into(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, y: np.ndarray, u: np.ndarray) -> None:
+    """``u (6,) <- Hbar(R, lam, rho)^-1 y`` (no allocation; u must not alias y)."""
     for j in range(3):
         u[j] = y[j] / lam[j]
     t0, t1, t2 = y[3], y[4], y[5]
@@ -154,6 +184,13 @@ def Hbar_solve(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, y: np.ndarray) -
     u[3] = t0 / lam[3]
     u[4] = t1 / lam[4]
     u[5] = t2 / lam[5]
+
+
+@njit
+def Hbar_solve(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``Hbar(R, lam, rho)^-1 y`` (6,) by block forward substitution (no 6x6 inverse)."""
+    u = np.empty(6)
+    Hbar_solve_into(R, lam, rho, y, u)
     return u
 
 
@@ -163,3 +200,16 @@ def Y_r(R: np.ndarray, tau: np.ndarray) -> np.ndarray:
     Y = np.zeros((6, 3))
     Y[3:6, :] = -mm(skew(tau[0:3]), R)
     return Y
+
+
+@njit
+def Y_r_T_into(R: np.ndarray, tau: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``out (3,) <- Y_r(R, tau)^T x`` for x (6,), without forming Y_r (no allocation); the
+    arithmetic of ``mtv(Y_r(R, tau), x)``: row r of the lower block is ``-([f]x R)[r]``."""
+    f0, f1, f2 = tau[0], tau[1], tau[2]
+    for c in range(3):
+        # ([f]x R)[:, c] term by term in the order of mm (skew rows (0, -f2, f1), (f2, 0, -f0), (-f1, f0, 0))
+        m0 = (0.0 + (-f2) * R[1, c]) + f1 * R[2, c]
+        m1 = (0.0 + f2 * R[0, c]) + (-f0) * R[2, c]
+        m2 = (0.0 + (-f1) * R[0, c]) + f0 * R[1, c]
+        out[c] = ((0.0 + (-m0) * x[3]) + (-m1) * x[4]) + (-m2) * x[5]

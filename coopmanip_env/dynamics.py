@@ -90,37 +90,57 @@ def _pseudo_inertia_basis() -> np.ndarray:
 PSEUDO_INERTIA_BASIS = _pseudo_inertia_basis()
 
 
-@njit
-def pseudo_inertia(theta: np.ndarray) -> np.ndarray:
-    """J(theta) (4, 4), the paper's f(theta): [[0.5 tr(I) I3 - I, h], [h^T, m]]. Linear in theta."""
-    I = inertia_matrix(theta)
-    J = np.zeros((4, 4))
-    tr = I[0, 0] + I[1, 1] + I[2, 2]
+@njit_inline
+def pseudo_inertia_into(theta: np.ndarray, J: np.ndarray) -> None:
+    """``J <- pseudo_inertia(theta)`` (4, 4), preallocated (no allocation)."""
+    # inertia entries I_xx, I_yy, I_zz, I_xy, I_yz, I_zx = theta[4:10]
+    tr = theta[4] + theta[5] + theta[6]
+    half = 0.5 * tr
+    J[0, 0] = -theta[4] + half
+    J[1, 1] = -theta[5] + half
+    J[2, 2] = -theta[6] + half
+    J[0, 1] = J[1, 0] = -theta[7]
+    J[1, 2] = J[2, 1] = -theta[8]
+    J[0, 2] = J[2, 0] = -theta[9]
     for i in range(3):
-        for j in range(3):
-            J[i, j] = -I[i, j]
-        J[i, i] += 0.5 * tr
         J[i, 3] = theta[1 + i]
         J[3, i] = theta[1 + i]
     J[3, 3] = theta[0]
+
+
+@njit
+def pseudo_inertia(theta: np.ndarray) -> np.ndarray:
+    """J(theta) (4, 4), the paper's f(theta): [[0.5 tr(I) I3 - I, h], [h^T, m]]. Linear in theta."""
+    J = np.empty((4, 4))
+    pseudo_inertia_into(theta, J)
     return J
+
+
+@njit_inline
+def theta_from_pseudo_inertia_into(J: np.ndarray, theta: np.ndarray) -> None:
+    """``theta (10,) <- theta_from_pseudo_inertia(J)``, preallocated (theta must not alias J)."""
+    # the symmetric part Js = 0.5 (J + J^T), entry by entry (Js_kk = J_kk exactly)
+    s00 = 0.5 * (J[0, 0] + J[0, 0])
+    s11 = 0.5 * (J[1, 1] + J[1, 1])
+    s22 = 0.5 * (J[2, 2] + J[2, 2])
+    theta[0] = 0.5 * (J[3, 3] + J[3, 3])
+    for i in range(3):
+        theta[1 + i] = 0.5 * (J[i, 3] + J[3, i])
+    # Sigma = 0.5 tr(I) I3 - I  =>  tr(Sigma) = 0.5 tr(I),  I = tr(Sigma) I3 - Sigma
+    trS = s00 + s11 + s22
+    theta[4] = trS - s00
+    theta[5] = trS - s11
+    theta[6] = trS - s22
+    theta[7] = -(0.5 * (J[0, 1] + J[1, 0]))
+    theta[8] = -(0.5 * (J[1, 2] + J[2, 1]))
+    theta[9] = -(0.5 * (J[0, 2] + J[2, 0]))
 
 
 @njit
 def theta_from_pseudo_inertia(J: np.ndarray) -> np.ndarray:
     """Inverse of :func:`pseudo_inertia` (reads the symmetric part of J)."""
-    Js = 0.5 * (J + J.T)
     theta = np.empty(10)
-    theta[0] = Js[3, 3]
-    theta[1:4] = Js[0:3, 3]
-    # Sigma = 0.5 tr(I) I3 - I  =>  tr(Sigma) = 0.5 tr(I),  I = tr(Sigma) I3 - Sigma
-    trS = Js[0, 0] + Js[1, 1] + Js[2, 2]
-    theta[4] = trS - Js[0, 0]
-    theta[5] = trS - Js[1, 1]
-    theta[6] = trS - Js[2, 2]
-    theta[7] = -Js[0, 1]
-    theta[8] = -Js[1, 2]
-    theta[9] = -Js[0, 2]
+    theta_from_pseudo_inertia_into(J, theta)
     return theta
 
 
@@ -150,26 +170,32 @@ def _com_offset3(R: tuple, theta: np.ndarray) -> tuple:
             R[6] * theta[1] + R[7] * theta[2] + R[8] * theta[3])
 
 
-@njit
-def mass_matrix(R: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """M(x, theta) (6, 6), symmetric; positive definite for physically consistent theta."""
+@njit_inline
+def mass_matrix_into(R: np.ndarray, theta: np.ndarray, M: np.ndarray) -> None:
+    """``M <- mass_matrix(R, theta)`` (6, 6), preallocated (no allocation)."""
     R9 = rot9(R)
     c0, c1, c2 = _com_offset3(R9, theta)
     Sc = skew9(c0, c1, c2)
     IP = _inertia_at_p9(R9, theta)
-    M = np.zeros((6, 6))
     for i in range(3):
-        M[i, i] = theta[0]
         for j in range(3):
+            M[i, j] = theta[0] if i == j else 0.0
             M[i, 3 + j] = -Sc[3 * i + j]
             M[3 + i, j] = Sc[3 * i + j]
             M[3 + i, 3 + j] = IP[3 * i + j]
-    return M
 
 
 @njit
-def coriolis_matrix(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """C(x, xdot, theta) (6, 6) with the signs of erratum 1; ``Mdot - 2C`` is skew."""
+def mass_matrix(R: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """M(x, theta) (6, 6), symmetric; positive definite for physically consistent theta."""
+    M = np.empty((6, 6))
+    mass_matrix_into(R, theta, M)
+    return M
+
+
+@njit_inline
+def coriolis_matrix_into(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarray, C: np.ndarray) -> None:
+    """``C <- coriolis_matrix(R, v, w, theta)`` (6, 6), preallocated (no allocation)."""
     R9 = rot9(R)
     c0, c1, c2 = _com_offset3(R9, theta)
     IP = _inertia_at_p9(R9, theta)
@@ -178,36 +204,93 @@ def coriolis_matrix(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarr
     SwIP = mm9(Sw, IP)
     # [c x v]x
     Scv = skew9(c1 * v[2] - c2 * v[1], c2 * v[0] - c0 * v[2], c0 * v[1] - c1 * v[0])
-    C = np.zeros((6, 6))
     for i in range(3):
         for j in range(3):
+            C[i, j] = 0.0
             C[i, 3 + j] = -WC[3 * i + j]
             C[3 + i, j] = WC[3 * i + j]
             C[3 + i, 3 + j] = SwIP[3 * i + j] + Scv[3 * i + j]
-    return C
 
 
 @njit
-def _inertia_action(alpha: np.ndarray) -> np.ndarray:
-    """L(alpha) (3, 6) with ``I @ alpha = L(alpha) @ theta[4:10]``."""
-    L = np.zeros((3, 6))
-    L[0, 0] = alpha[0]
-    L[0, 3] = alpha[1]
-    L[0, 5] = alpha[2]
-    L[1, 1] = alpha[1]
-    L[1, 3] = alpha[0]
-    L[1, 4] = alpha[2]
-    L[2, 2] = alpha[2]
-    L[2, 4] = alpha[1]
-    L[2, 5] = alpha[0]
-    return L
+def coriolis_matrix(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """C(x, xdot, theta) (6, 6) with the signs of erratum 1; ``Mdot - 2C`` is skew."""
+    C = np.empty((6, 6))
+    coriolis_matrix_into(R, v, w, theta, C)
+    return C
 
 
 @njit_inline
-def _cross_into(out: np.ndarray, a0: float, a1: float, a2: float, b0: float, b1: float, b2: float) -> None:
-    out[0] = a1 * b2 - a2 * b1
-    out[1] = a2 * b0 - a0 * b2
-    out[2] = a0 * b1 - a1 * b0
+def _cross3(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float) -> tuple:
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@njit_inline
+def _inertia_action_column(al0: float, al1: float, al2: float, k: int) -> tuple:
+    """Column k (3-tuple, zeros included) of the (3, 6) matrix L(alpha) with
+    ``I @ alpha = L(alpha) @ theta[4:10]``, alpha = (al0, al1, al2)."""
+    if k == 0:
+        return al0, 0.0, 0.0
+    if k == 1:
+        return 0.0, al1, 0.0
+    if k == 2:
+        return 0.0, 0.0, al2
+    if k == 3:
+        return al1, al0, 0.0
+    if k == 4:
+        return 0.0, al2, al1
+    return al2, 0.0, al0
+
+
+@njit
+def regressor_into(R: np.ndarray, v: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, Y: np.ndarray) -> None:
+    """``Y <- regressor(R, v, w, a, b)`` (6, 10), preallocated (no allocation)."""
+    for i in range(6):
+        for k in range(10):
+            Y[i, k] = 0.0
+    for i in range(3):
+        Y[i, 0] = a[i]
+    w0, w1, w2 = w[0], w[1], w[2]
+    for j in range(3):
+        c0, c1, c2 = R[0, j], R[1, j], R[2, j]
+        # force rows: a_w x c + w x (b_w x c)
+        t0, t1, t2 = _cross3(b[3], b[4], b[5], c0, c1, c2)
+        u0, u1, u2 = _cross3(w0, w1, w2, t0, t1, t2)
+        t0, t1, t2 = _cross3(a[3], a[4], a[5], c0, c1, c2)
+        Y[0, 1 + j] = t0 + u0
+        Y[1, 1 + j] = t1 + u1
+        Y[2, 1 + j] = t2 + u2
+        # torque rows: -w x (b_v x c) - a_v x c + b_w x (v x c)
+        t0, t1, t2 = _cross3(b[0], b[1], b[2], c0, c1, c2)
+        u0, u1, u2 = _cross3(w0, w1, w2, t0, t1, t2)
+        t0, t1, t2 = _cross3(a[0], a[1], a[2], c0, c1, c2)
+        y0, y1, y2 = -u0 - t0, -u1 - t1, -u2 - t2
+        t0, t1, t2 = _cross3(v[0], v[1], v[2], c0, c1, c2)
+        u0, u1, u2 = _cross3(b[3], b[4], b[5], t0, t1, t2)
+        Y[3, 1 + j] = y0 + u0
+        Y[4, 1 + j] = y1 + u1
+        Y[5, 1 + j] = y2 + u2
+    # inertia columns, with alpha = R^T a_w and beta = R^T b_w (body coordinates)
+    al0 = ((0.0 + R[0, 0] * a[3]) + R[1, 0] * a[4]) + R[2, 0] * a[5]
+    al1 = ((0.0 + R[0, 1] * a[3]) + R[1, 1] * a[4]) + R[2, 1] * a[5]
+    al2 = ((0.0 + R[0, 2] * a[3]) + R[1, 2] * a[4]) + R[2, 2] * a[5]
+    be0 = ((0.0 + R[0, 0] * b[3]) + R[1, 0] * b[4]) + R[2, 0] * b[5]
+    be1 = ((0.0 + R[0, 1] * b[3]) + R[1, 1] * b[4]) + R[2, 1] * b[5]
+    be2 = ((0.0 + R[0, 2] * b[3]) + R[1, 2] * b[4]) + R[2, 2] * b[5]
+    for k in range(6):
+        # q1 = R L(alpha)[:, k], q2 = R L(beta)[:, k]
+        la0, la1, la2 = _inertia_action_column(al0, al1, al2, k)
+        lb0, lb1, lb2 = _inertia_action_column(be0, be1, be2, k)
+        q10 = R[0, 0] * la0 + R[0, 1] * la1 + R[0, 2] * la2
+        q11 = R[1, 0] * la0 + R[1, 1] * la1 + R[1, 2] * la2
+        q12 = R[2, 0] * la0 + R[2, 1] * la1 + R[2, 2] * la2
+        q20 = R[0, 0] * lb0 + R[0, 1] * lb1 + R[0, 2] * lb2
+        q21 = R[1, 0] * lb0 + R[1, 1] * lb1 + R[1, 2] * lb2
+        q22 = R[2, 0] * lb0 + R[2, 1] * lb1 + R[2, 2] * lb2
+        t0, t1, t2 = _cross3(w0, w1, w2, q20, q21, q22)
+        Y[3, 4 + k] = q10 + t0
+        Y[4, 4 + k] = q11 + t1
+        Y[5, 4 + k] = q12 + t2
 
 
 @njit
@@ -223,52 +306,8 @@ def regressor(R: np.ndarray, v: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.
     - h_j: [a_w x c_j + w x (b_w x c_j);  -a_v x c_j - w x (b_v x c_j) + b_w x (v x c_j)]
     - I_k: [0; R E_k R^T a_w + w x (R E_k R^T b_w)], E_k the unit symmetric matrix of entry k.
     """
-    Y = np.zeros((6, 10))
-    for i in range(3):
-        Y[i, 0] = a[i]
-    t1 = np.empty(3)
-    t2 = np.empty(3)
-    for j in range(3):
-        c0, c1, c2 = R[0, j], R[1, j], R[2, j]
-        # force rows
-        _cross_into(t1, b[3], b[4], b[5], c0, c1, c2)  # b_w x c
-        _cross_into(t2, w[0], w[1], w[2], t1[0], t1[1], t1[2])  # w x (b_w x c)
-        _cross_into(t1, a[3], a[4], a[5], c0, c1, c2)  # a_w x c
-        for i in range(3):
-            Y[i, 1 + j] = t1[i] + t2[i]
-        # torque rows
-        _cross_into(t1, b[0], b[1], b[2], c0, c1, c2)  # b_v x c
-        _cross_into(t2, w[0], w[1], w[2], t1[0], t1[1], t1[2])  # w x (b_v x c)
-        for i in range(3):
-            Y[3 + i, 1 + j] = -t2[i]
-        _cross_into(t1, a[0], a[1], a[2], c0, c1, c2)  # a_v x c
-        for i in range(3):
-            Y[3 + i, 1 + j] -= t1[i]
-        _cross_into(t1, v[0], v[1], v[2], c0, c1, c2)  # v x c
-        _cross_into(t2, b[3], b[4], b[5], t1[0], t1[1], t1[2])  # b_w x (v x c)
-        for i in range(3):
-            Y[3 + i, 1 + j] += t2[i]
-    # inertia columns, with alpha = R^T a_w and beta = R^T b_w (body coordinates)
-    al = np.zeros(3)
-    be = np.zeros(3)
-    for k in range(3):
-        for i in range(3):
-            al[k] += R[i, k] * a[3 + i]
-            be[k] += R[i, k] * b[3 + i]
-    la = _inertia_action(al)
-    lb = _inertia_action(be)
-    for k in range(6):
-        # q1 = R L(alpha)[:, k], q2 = R L(beta)[:, k]
-        q10 = R[0, 0] * la[0, k] + R[0, 1] * la[1, k] + R[0, 2] * la[2, k]
-        q11 = R[1, 0] * la[0, k] + R[1, 1] * la[1, k] + R[1, 2] * la[2, k]
-        q12 = R[2, 0] * la[0, k] + R[2, 1] * la[1, k] + R[2, 2] * la[2, k]
-        q20 = R[0, 0] * lb[0, k] + R[0, 1] * lb[1, k] + R[0, 2] * lb[2, k]
-        q21 = R[1, 0] * lb[0, k] + R[1, 1] * lb[1, k] + R[1, 2] * lb[2, k]
-        q22 = R[2, 0] * lb[0, k] + R[2, 1] * lb[1, k] + R[2, 2] * lb[2, k]
-        _cross_into(t1, w[0], w[1], w[2], q20, q21, q22)
-        Y[3, 4 + k] = q10 + t1[0]
-        Y[4, 4 + k] = q11 + t1[1]
-        Y[5, 4 + k] = q12 + t1[2]
+    Y = np.empty((6, 10))
+    regressor_into(R, v, w, a, b, Y)
     return Y
 
 
@@ -286,13 +325,25 @@ def com_form(theta: np.ndarray) -> tuple:
 
 
 @njit_inline
-def accelerations9(
-    R: tuple, w0: float, w1: float, w2: float, tau: tuple, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray
-) -> tuple:
-    """:func:`forward_dynamics` on scalars: R a row-major 9-tuple, tau_p a 6-tuple; returns
-    (vdot (3), wdot (3)) as a 6-tuple. The operation order is that of the array form
-    ``c = R r_b``, ``t_c = t - c x f``, ``wdot = R Ic^-1 (R^T t_c - wb x Ic wb)``,
+def body_tuple(m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray) -> tuple:
+    """The integrator's form of the body (:func:`com_form`) as scalars: ``(m, r_b (3-tuple),
+    Ic (row-major 9-tuple), Ic^-1 (9-tuple))``. Tuples live in registers: the stage loop then
+    reads no array (no view, no reference count)."""
+    return (
+        m,
+        (r_b[0], r_b[1], r_b[2]),
+        (Ic[0, 0], Ic[0, 1], Ic[0, 2], Ic[1, 0], Ic[1, 1], Ic[1, 2], Ic[2, 0], Ic[2, 1], Ic[2, 2]),
+        (Ic_inv[0, 0], Ic_inv[0, 1], Ic_inv[0, 2], Ic_inv[1, 0], Ic_inv[1, 1], Ic_inv[1, 2], Ic_inv[2, 0], Ic_inv[2, 1], Ic_inv[2, 2]),
+    )
+
+
+@njit_inline
+def accelerations9(R: tuple, w0: float, w1: float, w2: float, tau: tuple, body: tuple) -> tuple:
+    """:func:`forward_dynamics` on scalars: R a row-major 9-tuple, tau_p a 6-tuple, ``body`` of
+    :func:`body_tuple`; returns (vdot (3), wdot (3)) as a 6-tuple. The operation order is that
+    of the array form ``c = R r_b``, ``t_c = t - c x f``, ``wdot = R Ic^-1 (R^T t_c - wb x Ic wb)``,
     ``vdot = f/m - wdot x c - w x (w x c)``."""
+    m, r_b, Ic, Ici = body
     R00, R01, R02, R10, R11, R12, R20, R21, R22 = R
     f0, f1, f2, t0, t1, t2 = tau
     c0 = R00 * r_b[0] + R01 * r_b[1] + R02 * r_b[2]
@@ -305,15 +356,15 @@ def accelerations9(
     wb0 = R00 * w0 + R10 * w1 + R20 * w2
     wb1 = R01 * w0 + R11 * w1 + R21 * w2
     wb2 = R02 * w0 + R12 * w1 + R22 * w2
-    h0 = Ic[0, 0] * wb0 + Ic[0, 1] * wb1 + Ic[0, 2] * wb2
-    h1 = Ic[1, 0] * wb0 + Ic[1, 1] * wb1 + Ic[1, 2] * wb2
-    h2 = Ic[2, 0] * wb0 + Ic[2, 1] * wb1 + Ic[2, 2] * wb2
+    h0 = Ic[0] * wb0 + Ic[1] * wb1 + Ic[2] * wb2
+    h1 = Ic[3] * wb0 + Ic[4] * wb1 + Ic[5] * wb2
+    h2 = Ic[6] * wb0 + Ic[7] * wb1 + Ic[8] * wb2
     a0 = (R00 * tc0 + R10 * tc1 + R20 * tc2) - (wb1 * h2 - wb2 * h1)
     a1 = (R01 * tc0 + R11 * tc1 + R21 * tc2) - (wb2 * h0 - wb0 * h2)
     a2 = (R02 * tc0 + R12 * tc1 + R22 * tc2) - (wb0 * h1 - wb1 * h0)
-    b0 = Ic_inv[0, 0] * a0 + Ic_inv[0, 1] * a1 + Ic_inv[0, 2] * a2
-    b1 = Ic_inv[1, 0] * a0 + Ic_inv[1, 1] * a1 + Ic_inv[1, 2] * a2
-    b2 = Ic_inv[2, 0] * a0 + Ic_inv[2, 1] * a1 + Ic_inv[2, 2] * a2
+    b0 = Ici[0] * a0 + Ici[1] * a1 + Ici[2] * a2
+    b1 = Ici[3] * a0 + Ici[4] * a1 + Ici[5] * a2
+    b2 = Ici[6] * a0 + Ici[7] * a1 + Ici[8] * a2
     wd0 = R00 * b0 + R01 * b1 + R02 * b2
     wd1 = R10 * b0 + R11 * b1 + R12 * b2
     wd2 = R20 * b0 + R21 * b1 + R22 * b2
@@ -329,28 +380,54 @@ def accelerations9(
 
 
 @njit_inline
-def wrench_at_p9(R: tuple, grasp: np.ndarray, delivered: np.ndarray) -> tuple:
-    """:func:`total_wrench` with R a row-major 9-tuple; returns tau_p as a 6-tuple."""
+def grasp_load(grasp: np.ndarray, go: int, delivered: np.ndarray, do: int, n: int) -> tuple:
+    """The part of the agents' wrenches that does not depend on the attitude, as a 15-tuple
+    ``(F (3), T (3), K (row-major 3x3))``: ``F = sum_i f_i``, ``T = sum_i t_i``,
+    ``K[d, c] = sum_i g_i[d] f_i[c]``.
+
+    ``grasp``: the N grasp points (body axes, m) stored row-major from ``grasp[go]``;
+    ``delivered``: the N inertial wrenches [N, N m] stored row-major from ``delivered[do]``
+    (both 1-D arrays, read flat). With it the moment of the forces at P is ``sum_i (R g_i) x f_i = eps_abc (R K)_bc``
+    (:func:`wrench_from_load`): one 3x3 product per RK4 stage instead of N cross products,
+    and the grasp data is read once per step, not once per stage.
+    """
+    F0 = F1 = F2 = T0 = T1 = T2 = 0.0
+    K00 = K01 = K02 = K10 = K11 = K12 = K20 = K21 = K22 = 0.0
+    for i in range(n):
+        g0, g1, g2 = grasp[go + 3 * i], grasp[go + 3 * i + 1], grasp[go + 3 * i + 2]
+        r = do + 6 * i
+        f0, f1, f2 = delivered[r], delivered[r + 1], delivered[r + 2]
+        F0 += f0
+        F1 += f1
+        F2 += f2
+        T0 += delivered[r + 3]
+        T1 += delivered[r + 4]
+        T2 += delivered[r + 5]
+        K00 += g0 * f0
+        K01 += g0 * f1
+        K02 += g0 * f2
+        K10 += g1 * f0
+        K11 += g1 * f1
+        K12 += g1 * f2
+        K20 += g2 * f0
+        K21 += g2 * f1
+        K22 += g2 * f2
+    return (F0, F1, F2, T0, T1, T2, K00, K01, K02, K10, K11, K12, K20, K21, K22)
+
+
+@njit_inline
+def wrench_from_load(R: tuple, load: tuple) -> tuple:
+    """tau_p (6-tuple) = sum_i H(R, r_i) tau_i from :func:`grasp_load` and R (row-major 9-tuple):
+    ``[F; T + m]`` with ``m_a = eps_abc P_bc``, ``P = R K`` (only its off-diagonal entries)."""
     R00, R01, R02, R10, R11, R12, R20, R21, R22 = R
-    t0 = 0.0
-    t1 = 0.0
-    t2 = 0.0
-    t3 = 0.0
-    t4 = 0.0
-    t5 = 0.0
-    for i in range(grasp.shape[0]):
-        g0, g1, g2 = grasp[i, 0], grasp[i, 1], grasp[i, 2]
-        r0 = R00 * g0 + R01 * g1 + R02 * g2
-        r1 = R10 * g0 + R11 * g1 + R12 * g2
-        r2 = R20 * g0 + R21 * g1 + R22 * g2
-        f0, f1, f2 = delivered[i, 0], delivered[i, 1], delivered[i, 2]
-        t0 += f0
-        t1 += f1
-        t2 += f2
-        t3 += delivered[i, 3] + (r1 * f2 - r2 * f1)
-        t4 += delivered[i, 4] + (r2 * f0 - r0 * f2)
-        t5 += delivered[i, 5] + (r0 * f1 - r1 * f0)
-    return t0, t1, t2, t3, t4, t5
+    F0, F1, F2, T0, T1, T2, K00, K01, K02, K10, K11, K12, K20, K21, K22 = load
+    P01 = R00 * K01 + R01 * K11 + R02 * K21
+    P02 = R00 * K02 + R01 * K12 + R02 * K22
+    P10 = R10 * K00 + R11 * K10 + R12 * K20
+    P12 = R10 * K02 + R11 * K12 + R12 * K22
+    P20 = R20 * K00 + R21 * K10 + R22 * K20
+    P21 = R20 * K01 + R21 * K11 + R22 * K21
+    return F0, F1, F2, T0 + (P12 - P21), T1 + (P20 - P02), T2 + (P01 - P10)
 
 
 @njit
@@ -365,39 +442,36 @@ def forward_dynamics(
     """
     tau = (tau_p[0], tau_p[1], tau_p[2], tau_p[3], tau_p[4], tau_p[5])
     acc = np.empty(6)
-    acc[0], acc[1], acc[2], acc[3], acc[4], acc[5] = accelerations9(rot9(R), w[0], w[1], w[2], tau, m, r_b, Ic, Ic_inv)
+    acc[0], acc[1], acc[2], acc[3], acc[4], acc[5] = accelerations9(rot9(R), w[0], w[1], w[2], tau, body_tuple(m, r_b, Ic, Ic_inv))
     return acc[0:3], acc[3:6]
 
 
 @njit
 def total_wrench(R: np.ndarray, grasp: np.ndarray, delivered: np.ndarray) -> np.ndarray:
     """tau_p (6,) = sum_i H(R, r_i) tau_i for delivered grasp wrenches (N, 6) at grasp (N, 3)."""
+    g = np.ascontiguousarray(grasp).ravel()
     tau = np.empty(6)
-    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = wrench_at_p9(rot9(R), grasp, delivered)
+    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = wrench_from_load(rot9(R), grasp_load(g, 0, np.ascontiguousarray(delivered).ravel(), 0, delivered.shape[0]))
     return tau
 
 
 @njit_inline
-def state_derivative_at(
-    x: np.ndarray, xo: int, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray, grasp: np.ndarray,
-    delivered: np.ndarray, dx: np.ndarray, do: int,
-) -> None:
+def state_derivative_at(x: np.ndarray, xo: int, body: tuple, load: tuple, dx: np.ndarray, do: int) -> None:
     """:func:`state_derivative` of the state ``x[xo:xo+13]`` into ``dx[do:do+13]`` (no allocation;
-    the two ranges must not overlap)."""
+    the two ranges must not overlap); ``body`` of :func:`body_tuple`, ``load`` of :func:`grasp_load`."""
     q0, q1, q2, q3 = x[xo + 3], x[xo + 4], x[xo + 5], x[xo + 6]
     w0, w1, w2 = x[xo + 10], x[xo + 11], x[xo + 12]
     R = quat_to_rot9(q0, q1, q2, q3)
-    tau = wrench_at_p9(R, grasp, delivered)
-    dx[do + 7], dx[do + 8], dx[do + 9], dx[do + 10], dx[do + 11], dx[do + 12] = accelerations9(R, w0, w1, w2, tau, m, r_b, Ic, Ic_inv)
+    tau = wrench_from_load(R, load)
+    dx[do + 7], dx[do + 8], dx[do + 9], dx[do + 10], dx[do + 11], dx[do + 12] = accelerations9(R, w0, w1, w2, tau, body)
     dx[do + 0] = x[xo + 7]
     dx[do + 1] = x[xo + 8]
     dx[do + 2] = x[xo + 9]
     # 0.5 [0, w] * q (Hamilton product, the scalar part of the left factor is zero)
-    a0 = 0.0
-    dx[do + 3] = 0.5 * (a0 * q0 - w0 * q1 - w1 * q2 - w2 * q3)
-    dx[do + 4] = 0.5 * (a0 * q1 + w0 * q0 + w1 * q3 - w2 * q2)
-    dx[do + 5] = 0.5 * (a0 * q2 - w0 * q3 + w1 * q0 + w2 * q1)
-    dx[do + 6] = 0.5 * (a0 * q3 + w0 * q2 - w1 * q1 + w2 * q0)
+    dx[do + 3] = 0.5 * (-w0 * q1 - w1 * q2 - w2 * q3)
+    dx[do + 4] = 0.5 * (w0 * q0 + w1 * q3 - w2 * q2)
+    dx[do + 5] = 0.5 * (-w0 * q3 + w1 * q0 + w2 * q1)
+    dx[do + 6] = 0.5 * (w0 * q2 - w1 * q1 + w2 * q0)
 
 
 @njit
@@ -409,7 +483,8 @@ def state_derivative(
     Quaternion kinematics for a spatial angular velocity: ``qdot = 0.5 [0, w] * q``.
     """
     dx = np.empty(13)
-    state_derivative_at(x, 0, m, r_b, Ic, Ic_inv, grasp, delivered, dx, 0)
+    g = np.ascontiguousarray(grasp).ravel()
+    state_derivative_at(x, 0, body_tuple(m, r_b, Ic, Ic_inv), grasp_load(g, 0, np.ascontiguousarray(delivered).ravel(), 0, delivered.shape[0]), dx, 0)
     return dx
 
 
@@ -417,11 +492,8 @@ def state_derivative(
 RK4_WORK = 65
 
 
-@njit
-def rk4_inplace(
-    x: np.ndarray, dt: float, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray,
-    grasp: np.ndarray, delivered: np.ndarray, work: np.ndarray,
-) -> None:
+@njit_inline
+def rk4_inplace(x: np.ndarray, dt: float, body: tuple, load: tuple, work: np.ndarray) -> None:
     """:func:`rk4_step` overwriting x (13,); ``work`` (>= RK4_WORK,) is scratch (no allocation).
 
     ``work[13 s : 13 s + 13]`` holds k_{s+1} and ``work[52:65]`` the stage state (x, x + dt/2 k_1,
@@ -431,7 +503,7 @@ def rk4_inplace(
     for i in range(13):
         work[52 + i] = x[i]
     for s in range(4):
-        state_derivative_at(work, 52, m, r_b, Ic, Ic_inv, grasp, delivered, work, 13 * s)
+        state_derivative_at(work, 52, body, load, work, 13 * s)
         if s < 3:
             h = dt if s == 2 else hd
             for i in range(13):
@@ -442,6 +514,15 @@ def rk4_inplace(
     nq = np.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
     for i in range(3, 7):
         x[i] = x[i] / nq
+
+
+@njit_inline
+def integrate_inplace(x: np.ndarray, duration: float, n_sub: int, body: tuple, load: tuple, work: np.ndarray) -> None:
+    """:func:`integrate` overwriting x (13,), ``body`` of :func:`body_tuple`, ``load`` of
+    :func:`grasp_load`; ``work`` (>= RK4_WORK,) is scratch (no allocation)."""
+    h = duration / n_sub
+    for _ in range(n_sub):
+        rk4_inplace(x, h, body, load, work)
 
 
 @njit
@@ -461,20 +542,7 @@ def rk4_step(
     O(dt^5), so the scheme stays 4th order, and R = quat_to_rot(q) is orthogonal to rounding
     error at every step however many steps are taken.
     """
-    xn = x.copy()
-    rk4_inplace(xn, dt, m, r_b, Ic, Ic_inv, grasp, delivered, np.empty(RK4_WORK))
-    return xn
-
-
-@njit_inline
-def integrate_inplace(
-    x: np.ndarray, duration: float, n_sub: int, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray,
-    grasp: np.ndarray, delivered: np.ndarray, work: np.ndarray,
-) -> None:
-    """:func:`integrate` overwriting x (13,); ``work`` (>= RK4_WORK,) is scratch (no allocation)."""
-    h = duration / n_sub
-    for _ in range(n_sub):
-        rk4_inplace(x, h, m, r_b, Ic, Ic_inv, grasp, delivered, work)
+    return integrate(x, dt, 1, m, r_b, Ic, Ic_inv, grasp, delivered)
 
 
 @njit
@@ -491,5 +559,7 @@ def integrate(
 ) -> np.ndarray:
     """Advance the state by ``duration`` [s] in ``n_sub`` RK4 sub-steps (wrenches held constant)."""
     xn = x.copy()
-    integrate_inplace(xn, duration, n_sub, m, r_b, Ic, Ic_inv, grasp, delivered, np.empty(RK4_WORK))
+    g = np.ascontiguousarray(grasp).ravel()
+    load = grasp_load(g, 0, np.ascontiguousarray(delivered).ravel(), 0, delivered.shape[0])
+    integrate_inplace(xn, duration, n_sub, body_tuple(m, r_b, Ic, Ic_inv), load, np.empty(RK4_WORK))
     return xn

@@ -14,7 +14,7 @@ from coopmanip_env.actuation import SATURATION_MODES
 from coopmanip_env.dynamics import STATE_DIM, com_form
 from coopmanip_env.observation import OBS, OBS_DIM
 from coopmanip_env.plant import (
-    DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, observe, pack_params, transition, validate_commands,
+    DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, observe, pack_params, transition,
 )
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, make_scenario
 from coopmanip_env.so3 import expm_so3, rot_to_quat
@@ -139,6 +139,9 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         self._noise_pos = self._NOISE_BLOCK
         self._noise_buf = None
         self._x = np.zeros(STATE_DIM)
+        self._n = n
+        self._u_shape = (n, 6)
+        self._dt = cfg.dt
         self._k = -1
         self._done = True
 
@@ -238,22 +241,20 @@ class CoopManipEnv(ParallelEnv, EzPickle):
 
     def _validate(self, actions: dict) -> np.ndarray:
         """The actions as a fresh (N, 6) float64 array in agent order (finiteness is checked by
-        :meth:`step`, clipping and scaling of normalized actions done by the compiled step,
-        :func:`coopmanip_env.plant.transition`)."""
+        the compiled step, :func:`coopmanip_env.plant.transition`, which also clips and scales
+        normalized actions)."""
         if self._done:
             raise EpisodeEndedError("the episode has ended (or reset() was never called): call reset() before step()")
-        # fast path: a plain dict of float64 (6,) arrays naming every agent
-        if actions.__class__ is dict and len(actions) == len(self.possible_agents):
+        # fast path: a plain dict naming every agent once, float64 arrays stacking to (N, 6)
+        if actions.__class__ is dict and len(actions) == self._n:
             try:
                 arrs = [actions[a] for a in self.possible_agents]
-            except (KeyError, TypeError):
-                arrs = None
-            if arrs is not None:
-                for a in arrs:
-                    if a.__class__ is not np.ndarray or a.dtype is not _F64 or a.shape != _SHAPE6:
-                        break
-                else:
-                    return np.array(arrs)
+                if all(a.dtype is _F64 for a in arrs):
+                    u = np.array(arrs)
+                    if u.shape == self._u_shape:
+                        return u
+            except (KeyError, TypeError, ValueError, AttributeError):
+                pass
         if not isinstance(actions, dict):
             raise ActionError(f"actions must be a dict {{agent_name: (6,) array}}, got {type(actions).__name__}")
         n = self.config.n_agents
@@ -277,20 +278,28 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         return u
 
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
+        # This is the hot path of every user loop (~20 us in all, of which the compiled step is
+        # ~2 us): each line below is an allocation or a dict that the API requires; keep it so.
         u = self._validate(actions)
-        cfg = self.config
-        n = u.shape[0]
+        n = self._n
         k = self._k
-        t1 = (k + 1) * cfg.dt
+        t1 = (k + 1) * self._dt
         ref_given = self._empty if self._traj_params.shape[0] else self._packed_reference(t1)
         obs_arr = np.empty((n, OBS_DIM))
         wrenches = np.empty((4 * n, 6))  # rows: commanded, produced, delivered, dead zone (N each)
         diag = np.empty(DIAG_DIM)
-        bad = validate_commands(u)  # before the noise draw: a refused step consumes nothing
-        if bad >= 0:
-            raise ActionError(f"action of {self.possible_agents[bad]} must be finite (no NaN or inf), got {u[bad].tolist()}")
+        if self._noisy and self._noise_pos < self._NOISE_BLOCK:  # inlined self._noise()
+            z = self._noise_buf[self._noise_pos]
+            self._noise_pos += 1
+        else:
+            z = self._noise()
         code, r = transition(self._params, self._x, self._lam, self._next_fault, self._fault_times, self._fault_agents,
-                             self._fault_lams, k, u, self._noise(), ref_given, wrenches, obs_arr, diag)
+                             self._fault_lams, k, u, z, ref_given, wrenches, obs_arr, diag)
+        if code < 0:  # a non-finite action: nothing was changed; give the noise row back
+            if z is not self._zero_noise:
+                self._noise_pos -= 1
+            bad = -1 - code
+            raise ActionError(f"action of {self.possible_agents[bad]} must be finite (no NaN or inf), got {u[bad].tolist()}")
         self._k = k + 1
         terminated = code != 0
         truncated = (not terminated) and self._k >= self.max_steps
@@ -299,11 +308,11 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         rewards = dict.fromkeys(agents, r)
         terms = dict.fromkeys(agents, terminated)
         truncs = dict.fromkeys(agents, truncated)
-        if terminated:
-            reason = self._termination_reason(code, diag)
-            for a in agents:
-                infos[a]["termination_reason"] = reason
         if terminated or truncated:
+            if terminated:
+                reason = self._termination_reason(code, diag)
+                for a in agents:
+                    infos[a]["termination_reason"] = reason
             self._done = True
             self.agents = []
         if self.render_mode == "human":
@@ -344,29 +353,23 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         """:meth:`_package` for the (4 N, 6) wrench rows of :func:`coopmanip_env.plant.transition`
         (commanded, produced, delivered, dead zone): every dict value is a view of a step array."""
         names = self.possible_agents
-        n = len(names)
+        n = self._n
         self._wrench_rows = wrenches
         rows = list(wrenches)
-        pn = float(diag[0])
-        sn = float(diag[1])
-        pe = diag[2:5]
-        se = diag[5:8]
-        obs = dict(zip(names, obs_arr))
-        infos = {
-            a: {
-                "t": t,
-                "commanded": rows[i],
-                "produced": rows[n + i],
-                "delivered": rows[2 * n + i],
-                "dead_zone": rows[3 * n + i],
-                "position_error": pn,
-                "orientation_error": sn,
-                "p_error": pe,
-                "sigma_error": se,
-            }
-            for i, a in enumerate(names)
-        }
-        return obs, infos
+        # every agent's info is a copy of this one with its own rows (copying a dict is cheaper
+        # than building it: this function is most of the cost of a step)
+        base = {"t": t, "commanded": None, "produced": None, "delivered": None, "dead_zone": None,
+                "position_error": None, "orientation_error": None, "p_error": diag[2:5], "sigma_error": diag[5:8]}
+        base["position_error"], base["orientation_error"] = diag[0:2].tolist()
+        infos = {}
+        for a, c, p, d, z in zip(names, rows[0:n], rows[n : 2 * n], rows[2 * n : 3 * n], rows[3 * n :]):
+            info = base.copy()
+            info["commanded"] = c
+            info["produced"] = p
+            info["delivered"] = d
+            info["dead_zone"] = z
+            infos[a] = info
+        return dict(zip(names, obs_arr)), infos
 
     def state(self) -> np.ndarray:
         """True global state (13,) float64: ``[p(3), q w,x,y,z (4), v(3), w(3)]`` (a copy)."""
@@ -402,7 +405,6 @@ class CoopManipEnv(ParallelEnv, EzPickle):
 
 
 _F64 = np.dtype(np.float64)
-_SHAPE6 = (6,)
 
 
 def _norm3(a: np.ndarray) -> float:

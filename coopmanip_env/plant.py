@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env._jit import njit, njit_inline
-from coopmanip_env.actuation import SATURATION_MODES, actuate_into
-from coopmanip_env.dynamics import RK4_WORK, com_form, integrate_inplace
+from coopmanip_env.actuation import SATURATION_MODES, actuate_rows
+from coopmanip_env.dynamics import RK4_WORK, com_form, grasp_load, integrate_inplace
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.so3 import mm9, mrp9, quat_exp4, quat_to_rot9, rot9, t9
 from coopmanip_env.trajectory import Lemniscate, lemniscate_into
@@ -99,50 +99,30 @@ def sense(x: np.ndarray, noise_std: np.ndarray, z: np.ndarray) -> tuple:
     return o[0:3], o[3:12].reshape((3, 3)), o[12:15], o[15:18]
 
 
-@njit
-def build_observations(
-    t: float, p: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray,
-    p_ref: np.ndarray, R_ref: np.ndarray, v_ref: np.ndarray, w_ref: np.ndarray,
-    a_ref: np.ndarray, alpha_ref: np.ndarray, produced: np.ndarray,
-) -> np.ndarray:
-    """(N, OBS_DIM) observations in the layout of :mod:`coopmanip_env.observation`."""
-    n = produced.shape[0]
-    obs = np.empty((n, OBS_DIM))
-    for i in range(n):
-        o = obs[i]
-        o[0] = t
-        o[1:4] = p
-        o[4:13] = R.ravel()
-        o[13:16] = v
-        o[16:19] = w
-        o[19:22] = p_ref
-        o[22:31] = R_ref.ravel()
-        o[31:34] = v_ref
-        o[34:37] = w_ref
-        o[37:40] = a_ref
-        o[40:43] = alpha_ref
-        o[43:49] = produced[i]
-    return obs
-
-
 @njit_inline
 def observe_into(
-    t: float, x: np.ndarray, noise_std: np.ndarray, z: np.ndarray, ref: np.ndarray, produced: np.ndarray,
+    t: float, x: np.ndarray, noise_std: np.ndarray, z: np.ndarray, ref: np.ndarray, produced: np.ndarray, po: int,
     obs_out: np.ndarray, err_out: np.ndarray,
 ) -> None:
     """:func:`observe` for a packed reference ``ref`` (REF_DIM,), into ``obs_out`` (N, OBS_DIM)
-    and ``err_out`` (8,) (no allocation)."""
+    and ``err_out`` (8,) (no allocation); agent i's produced wrench is row ``po + i`` of
+    ``produced`` (rows, 6)."""
     R = quat_to_rot9(x[3], x[4], x[5], x[6])
-    m = sense9(x, R, noise_std, z)
-    n = produced.shape[0]
+    n = obs_out.shape[0]
+    o = obs_out
+    o[0, 0] = t
+    # p, R, v, w (measured), unpacked with constant indices (a tuple indexed in a loop would be
+    # copied to the stack first)
+    (o[0, 1], o[0, 2], o[0, 3], o[0, 4], o[0, 5], o[0, 6], o[0, 7], o[0, 8], o[0, 9], o[0, 10], o[0, 11], o[0, 12],
+     o[0, 13], o[0, 14], o[0, 15], o[0, 16], o[0, 17], o[0, 18]) = sense9(x, R, noise_std, z)
+    for j in range(24):  # p_ref, R_ref, v_ref, w_ref, a_ref, alpha_ref: the packed layout
+        o[0, 19 + j] = ref[j]
+    for i in range(1, n):  # every agent sees the same measurement and reference
+        for j in range(43):
+            o[i, j] = o[0, j]
     for i in range(n):
-        obs_out[i, 0] = t
-        for j in range(18):  # p, R, v, w (measured)
-            obs_out[i, 1 + j] = m[j]
-        for j in range(24):  # p_ref, R_ref, v_ref, w_ref, a_ref, alpha_ref: the packed layout
-            obs_out[i, 19 + j] = ref[j]
         for j in range(6):
-            obs_out[i, 43 + j] = produced[i, j]
+            o[i, 43 + j] = produced[po + i, j]
     Rr = (ref[3], ref[4], ref[5], ref[6], ref[7], ref[8], ref[9], ref[10], ref[11])
     e = tracking_errors9(_vec3(x, 0), R, _vec3(x, 7), _vec3(x, 10), _vec3(ref, 0), Rr, _vec3(ref, 12), _vec3(ref, 15))
     err_out[2], err_out[3], err_out[4] = e[0], e[1], e[2]
@@ -170,26 +150,8 @@ def observe(
     ref[21:24] = alpha_ref
     obs = np.empty((produced.shape[0], OBS_DIM))
     err = np.empty(8)
-    observe_into(t, x, noise_std, z, ref, produced, obs, err)
+    observe_into(t, x, noise_std, z, ref, produced, 0, obs, err)
     return obs, err
-
-
-@njit
-def control_step(
-    x: np.ndarray, u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int,
-    duration: float, n_sub: int, m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray, grasp: np.ndarray,
-) -> tuple:
-    """Hold the commands (N, 6) for ``duration`` [s]: actuate, then integrate ``n_sub`` RK4 steps.
-
-    Returns (next state (13,), produced (N, 6), delivered (N, 6)).
-    """
-    n = u_cmd.shape[0]
-    produced = np.empty((n, 6))
-    delivered = np.empty((n, 6))
-    actuate_into(u_cmd, lam, limit, mode, produced, delivered)
-    xn = x.copy()
-    integrate_inplace(xn, duration, n_sub, m, r_b, Ic, Ic_inv, grasp, delivered, np.empty(RK4_WORK))
-    return xn, produced, delivered
 
 
 @njit
@@ -207,6 +169,12 @@ DIAG_SLICES = {"position_error": 0, "orientation_error": 1, "p_error": slice(2, 
 DIAG_DIM = 9
 #: Packed reference (24,) = p (3), R (9, row-major), v (3), w (3), a (3), alpha (3).
 REF_DIM = 24
+
+
+@njit_inline
+def work_dim(n_agents: int) -> int:
+    """Length of the scratch vector of one step (:func:`transition_into`) for N agents."""
+    return 13 + RK4_WORK + REF_DIM + 12 * n_agents
 
 
 @njit
@@ -229,45 +197,55 @@ def _apply_faults(t: float, fault_times: np.ndarray, fault_agents: np.ndarray, f
 
 @njit_inline
 def env_step(
-    x: np.ndarray, u_cmd: np.ndarray, lam: np.ndarray, limit: np.ndarray, mode: int,
-    k: int, dt: float, n_sub: int, body: tuple, grasp: np.ndarray,
+    x: np.ndarray, wr: np.ndarray, lam: np.ndarray, params: np.ndarray, k: int,
     fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, next_fault: np.ndarray,
-    noise_std: np.ndarray, z: np.ndarray, traj_params: np.ndarray, ref_given: np.ndarray,
-    inv_scale2: np.ndarray, obs_out: np.ndarray, wrench_out: np.ndarray, diag_out: np.ndarray,
+    z: np.ndarray, ref_given: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray, work: np.ndarray,
 ) -> int:
-    """One environment step from t_k = k dt to t_{k+1}, writing into preallocated outputs.
+    """One environment step from t_k = k dt to t_{k+1} for the commands in rows 0..N-1 of ``wr``
+    (4 N, 6), with the packed constants ``params`` (:func:`pack_params`), writing into
+    preallocated outputs (``work`` (>= :func:`work_dim` (N),) is scratch).
 
-    - Faults due at or before a time are applied to ``lam`` (in place; ``next_fault[0]`` is the
-      index of the next pending event; ``fault_times`` sorted, ``fault_agents`` int, ``fault_lams``
-      (F, 6)). A period that contains a fault time is integrated in pieces, so each fault acts
-      exactly at its time; the reported wrenches of such a period are the duration-weighted
-      means of the pieces.
+    - Faults due at or before a time are applied to ``lam`` (N, 6) (in place; ``next_fault[0]``
+      is the index of the next pending event; ``fault_times`` sorted, ``fault_agents`` int,
+      ``fault_lams`` (F, 6)). A period that contains a fault time is integrated in pieces, so
+      each fault acts exactly at its time; the reported wrenches of such a period are the
+      duration-weighted means of the pieces.
     - ``x`` is advanced in place, unless the new state is not finite (then x is left as it was).
-    - Reference at t_{k+1}: the lemniscate of ``traj_params`` (if non-empty) or ``ref_given``.
-    - ``obs_out`` (N, OBS_DIM) <- the agents' observations at t_{k+1}; ``wrench_out`` (2, N, 6)
-      <- produced and delivered wrenches; ``diag_out`` (DIAG_DIM,) <- true errors and the
-      effort ``sum_i u_i^2 . inv_scale2``.
+    - Reference at t_{k+1}: the lemniscate of the parameters (if they carry one) or ``ref_given``.
+    - ``obs_out`` (N, OBS_DIM) <- the agents' observations at t_{k+1} (measurement noise from the
+      standard normal draws ``z`` (12,)); rows N..3N-1 of ``wr`` <- produced and delivered
+      wrenches; ``diag_out`` (DIAG_DIM,) <- true errors and the effort ``sum_i u_i^2 . inv_scale2``.
 
     Returns 0 on success, 1 if the state became non-finite.
     """
+    n = obs_out.shape[0]
+    dt = params[P_DT]
+    n_sub = int(params[P_NSUB])
+    mode = int(params[P_MODE])
+    lim_o = P_AGENTS  # limits (N * 6) and grasp points (N * 3), flat in params
+    grasp_o = P_AGENTS + 6 * n
+    body = (params[P_MASS], (params[P_RB], params[P_RB + 1], params[P_RB + 2]),
+            (params[P_IC], params[P_IC + 1], params[P_IC + 2], params[P_IC + 3], params[P_IC + 4], params[P_IC + 5],
+             params[P_IC + 6], params[P_IC + 7], params[P_IC + 8]),
+            (params[P_ICINV], params[P_ICINV + 1], params[P_ICINV + 2], params[P_ICINV + 3], params[P_ICINV + 4],
+             params[P_ICINV + 5], params[P_ICINV + 6], params[P_ICINV + 7], params[P_ICINV + 8]))
     tol = 1e-9 * dt
     t0 = k * dt
     t1 = (k + 1) * dt
     n_faults = fault_times.shape[0]
-    n = u_cmd.shape[0]
-    work = np.empty(13 + RK4_WORK + REF_DIM + 12 * n)  # the only allocation
-    xn = work[0:13]
-    rk = work[13 : 13 + RK4_WORK]
-    ref = work[13 + RK4_WORK : 13 + RK4_WORK + REF_DIM]
-    pd = work[13 + RK4_WORK + REF_DIM :].reshape((2, n, 6))
-    produced = pd[0]
-    delivered = pd[1]
+    # scratch: next state (13) | RK4 (RK4_WORK) | reference (REF_DIM) | a piece's produced (6 N), delivered (6 N)
+    xo = 0
+    rko = 13
+    refo = 13 + RK4_WORK
+    po = refo + REF_DIM
+    do = po + 6 * n
+    rk = work[rko : rko + RK4_WORK]
     for i in range(13):
-        xn[i] = x[i]
+        work[xo + i] = x[i]
     for i in range(n):
         for j in range(6):
-            wrench_out[0, i, j] = 0.0
-            wrench_out[1, i, j] = 0.0
+            wr[n + i, j] = 0.0
+            wr[2 * n + i, j] = 0.0
     t = t0
     while True:
         _apply_faults(t + tol, fault_times, fault_agents, fault_lams, lam, next_fault)
@@ -276,35 +254,38 @@ def env_step(
             t_end = fault_times[next_fault[0]]
         h = t_end - t
         ns = max(1, int(round(n_sub * h / dt)))
-        actuate_into(u_cmd, lam, limit, mode, produced, delivered)
-        integrate_inplace(xn, h, ns, body[0], body[1], body[2], body[3], grasp, delivered, rk)
+        actuate_rows(wr, 0, lam, params, lim_o, mode, work, po, do, n)
+        load = grasp_load(params, grasp_o, work, do, n)
+        integrate_inplace(work[xo : xo + 13], h, ns, body, load, rk)
         wgt = h / (t1 - t0)  # weights sum to 1: exactly 1.0 for an undivided period
         for i in range(n):
             for j in range(6):
-                wrench_out[0, i, j] += wgt * produced[i, j]
-                wrench_out[1, i, j] += wgt * delivered[i, j]
+                wr[n + i, j] += wgt * work[po + 6 * i + j]
+                wr[2 * n + i, j] += wgt * work[do + 6 * i + j]
         t = t_end
         if t_end >= t1 - tol:
             break
     _apply_faults(t1 + tol, fault_times, fault_agents, fault_lams, lam, next_fault)
     status = 0
     for i in range(13):
-        if not np.isfinite(xn[i]):
+        if not np.isfinite(work[xo + i]):
             status = 1
             break
     if status == 0:
         for i in range(13):
-            x[i] = xn[i]
-    if traj_params.shape[0] > 0:
-        lemniscate_into(t1, traj_params, ref)
+            x[i] = work[xo + i]
+    ref = work[refo : refo + REF_DIM]
+    if params[P_HAS_TRAJ] != 0.0:
+        lemniscate_into(t1, params[P_TRAJ : P_TRAJ + 20], ref)
     else:
         for j in range(REF_DIM):
             ref[j] = ref_given[j]
-    observe_into(t1, x, noise_std, z, ref, wrench_out[0], obs_out, diag_out)
+    noise_std = (params[P_NOISE], params[P_NOISE + 1], params[P_NOISE + 2], params[P_NOISE + 3])
+    observe_into(t1, x, noise_std, z, ref, wr, n, obs_out, diag_out)
     effort = 0.0
     for i in range(n):
         for j in range(6):
-            effort += wrench_out[0, i, j] * wrench_out[0, i, j] * inv_scale2[j]
+            effort += wr[n + i, j] * wr[n + i, j] * params[P_INV_SCALE2 + j]
     diag_out[8] = effort
     return status
 
@@ -396,13 +377,16 @@ def step_outcome(status: int, diag: np.ndarray, x: np.ndarray, params: np.ndarra
     return code, r
 
 
-@njit
-def transition(
+@njit_inline
+def transition_into(
     params: np.ndarray, x: np.ndarray, lam: np.ndarray, next_fault: np.ndarray,
     fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, k: int,
     u_in: np.ndarray, z: np.ndarray, ref_given: np.ndarray, wrenches: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray,
+    work: np.ndarray,
 ) -> tuple:
-    """One control step of one environment (packed parameters ``params``, :func:`pack_params`).
+    """One control step of one environment (packed parameters ``params``, :func:`pack_params`),
+    with the scratch vector ``work`` (>= :func:`work_dim` (N),): no allocation, and inlined into
+    its compiled callers (saves a call with 15 array arguments per copy and step).
 
     - ``u_in`` (N, 6): the actions. If a row is not finite, returns ``(-1 - i, 0.0)`` for the
       first such agent i and changes nothing.
@@ -421,29 +405,32 @@ def transition(
         for j in range(6):
             if not np.isfinite(u_in[i, j]):
                 return -1 - i, 0.0
-    cmd = wrenches[0:n]
     if params[P_NORMALIZED] != 0.0:
         for i in range(n):
             for j in range(6):
-                cmd[i, j] = min(max(u_in[i, j], -1.0), 1.0) * params[P_SCALE + j]
+                wrenches[i, j] = min(max(u_in[i, j], -1.0), 1.0) * params[P_SCALE + j]
     else:
         for i in range(n):
             for j in range(6):
-                cmd[i, j] = u_in[i, j]
-    body = (params[P_MASS], params[P_RB : P_RB + 3], params[P_IC : P_IC + 9].reshape((3, 3)),
-            params[P_ICINV : P_ICINV + 9].reshape((3, 3)))
-    limit = params[P_AGENTS : P_AGENTS + 6 * n].reshape((n, 6))
-    grasp = params[P_AGENTS + 6 * n : P_AGENTS + 9 * n].reshape((n, 3))
-    if params[P_HAS_TRAJ] != 0.0:
-        traj = params[P_TRAJ : P_TRAJ + 20]
-    else:
-        traj = params[P_TRAJ : P_TRAJ]
-    status = env_step(
-        x, cmd, lam, limit, int(params[P_MODE]), k, params[P_DT], int(params[P_NSUB]), body, grasp,
-        fault_times, fault_agents, fault_lams, next_fault, params[P_NOISE : P_NOISE + 4], z, traj, ref_given,
-        params[P_INV_SCALE2 : P_INV_SCALE2 + 6], obs_out, wrenches[n : 3 * n].reshape((2, n, 6)), diag_out,
-    )
+                wrenches[i, j] = u_in[i, j]
+    status = env_step(x, wrenches, lam, params, k, fault_times, fault_agents, fault_lams, next_fault, z, ref_given,
+                      obs_out, diag_out, work)
     for i in range(n):
         for j in range(6):
-            wrenches[3 * n + i, j] = cmd[i, j] - wrenches[n + i, j]
+            wrenches[3 * n + i, j] = wrenches[i, j] - wrenches[n + i, j]
     return step_outcome(status, diag_out, x, params)
+
+
+@njit
+def transition(
+    params: np.ndarray, x: np.ndarray, lam: np.ndarray, next_fault: np.ndarray,
+    fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, k: int,
+    u_in: np.ndarray, z: np.ndarray, ref_given: np.ndarray, wrenches: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray,
+) -> tuple:
+    """One control step of one environment: :func:`transition_into` with its own scratch vector.
+
+    The function the PettingZoo environment and the closed-loop runner call; the batched
+    environment calls :func:`transition_into` (same arithmetic) with per-copy scratch.
+    """
+    return transition_into(params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, u_in, z, ref_given,
+                           wrenches, obs_out, diag_out, np.empty(work_dim(u_in.shape[0])))

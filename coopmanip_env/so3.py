@@ -135,31 +135,18 @@ _JACOBI_SWEEPS = 50
 
 
 @njit
-def eigh4_into(A: np.ndarray, w: np.ndarray, V: np.ndarray, want_vectors: bool) -> None:
-    """Eigendecomposition of a symmetric 4x4 matrix (cyclic Jacobi), no allocation.
+def eigh4_inplace(M: np.ndarray, w: np.ndarray, V: np.ndarray, d: np.ndarray, want_vectors: bool) -> None:
+    """:func:`eigh4_into` on a matrix that may be destroyed, with caller-provided scratch.
 
-    Reads the upper triangle of ``A`` (4, 4) (not modified); writes the eigenvalues in ascending
-    order into ``w`` (4,) and, if ``want_vectors``, the orthonormal eigenvectors as the columns
-    of ``V`` (4, 4), as ``np.linalg.eigh`` (``A V = V diag(w)``); V is scratch otherwise. Each
-    rotation annihilates one off-diagonal entry (the stable form of Numerical Recipes
-    ``jacobi``); the sweeps stop when the off-diagonal part is zero to working precision, where
-    the eigenvalues are accurate to a few ulps of ``||A||`` (like LAPACK's).
+    ``M`` (4, 4): its upper triangle (diagonal included) is read and overwritten (the lower
+    triangle is neither read nor written); ``d`` (8,): scratch; ``w``, ``V`` as in
+    :func:`eigh4_into`. No allocation (the hot-path form).
     """
-    a00, a01, a02, a03 = A[0, 0], A[0, 1], A[0, 2], A[0, 3]
-    a11, a12, a13 = A[1, 1], A[1, 2], A[1, 3]
-    a22, a23 = A[2, 2], A[2, 3]
-    a33 = A[3, 3]
-    # work in a local symmetric copy (upper triangle used)
-    M = np.empty((4, 4))
-    M[0, 0], M[0, 1], M[0, 2], M[0, 3] = a00, a01, a02, a03
-    M[1, 1], M[1, 2], M[1, 3] = a11, a12, a13
-    M[2, 2], M[2, 3] = a22, a23
-    M[3, 3] = a33
     for i in range(4):
         for j in range(4):
             V[i, j] = 1.0 if i == j else 0.0
-    d0, d1, d2, d3 = a00, a11, a22, a33
-    d = np.empty(8)  # d (4) and the accumulated updates z (4)
+    d0, d1, d2, d3 = M[0, 0], M[1, 1], M[2, 2], M[3, 3]
+    # d[0:4]: the current diagonal, d[4:8]: the updates z accumulated over a sweep
     d[0], d[1], d[2], d[3] = d0, d1, d2, d3
     bsum0, bsum1, bsum2, bsum3 = d0, d1, d2, d3
     for sweep in range(_JACOBI_SWEEPS):
@@ -233,6 +220,25 @@ def eigh4_into(A: np.ndarray, w: np.ndarray, V: np.ndarray, want_vectors: bool) 
 
 
 @njit
+def eigh4_into(A: np.ndarray, w: np.ndarray, V: np.ndarray, want_vectors: bool) -> None:
+    """Eigendecomposition of a symmetric 4x4 matrix (cyclic Jacobi).
+
+    Reads the upper triangle of ``A`` (4, 4) (not modified); writes the eigenvalues in ascending
+    order into ``w`` (4,) and, if ``want_vectors``, the orthonormal eigenvectors as the columns
+    of ``V`` (4, 4), as ``np.linalg.eigh`` (``A V = V diag(w)``); V is scratch otherwise. Each
+    rotation annihilates one off-diagonal entry (the stable form of Numerical Recipes
+    ``jacobi``); the sweeps stop when the off-diagonal part is zero to working precision, where
+    the eigenvalues are accurate to a few ulps of ``||A||`` (like LAPACK's). The work is done by
+    :func:`eigh4_inplace` on a copy of the upper triangle.
+    """
+    M = np.empty((4, 4))
+    for i in range(4):
+        for j in range(i, 4):
+            M[i, j] = A[i, j]
+    eigh4_inplace(M, w, V, np.empty(8), want_vectors)
+
+
+@njit
 def eigh4(A: np.ndarray) -> tuple:
     """(w (4,), V (4, 4)) of a symmetric 4x4 matrix: :func:`eigh4_into`, as ``np.linalg.eigh``."""
     w = np.empty(4)
@@ -295,6 +301,50 @@ def lu_solve_into(LU: np.ndarray, piv: np.ndarray, b: np.ndarray, x: np.ndarray)
         for j in range(i + 1, n):
             s -= LU[i, j] * x[j]
         x[i] = s / LU[i, i]
+
+
+@njit
+def gauss_solve_into(A: np.ndarray, B: np.ndarray) -> bool:
+    """Solve ``A X = B`` in place for a small square A (n, n) and several right-hand sides B
+    (n, m): partial pivoting, A is overwritten by its LU factors and B by X. No allocation.
+
+    The arithmetic is exactly that of :func:`lu_factor_into` followed by :func:`lu_solve_into`
+    on each column (same pivots, same operation order: the elimination applied to B row by row
+    is the forward substitution), so both give bit-identical results; one pass serves all m
+    columns. Returns False (A, B partly overwritten) if A is singular (a zero pivot).
+    """
+    n = A.shape[0]
+    m = B.shape[1]
+    for k in range(n):
+        p = k
+        big = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > big:
+                big = abs(A[i, k])
+                p = i
+        if big == 0.0:
+            return False
+        if p != k:
+            for j in range(n):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+            for j in range(m):
+                B[k, j], B[p, j] = B[p, j], B[k, j]
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, n):
+            f = A[i, k] * inv
+            A[i, k] = f
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    A[i, j] -= f * A[k, j]
+                for j in range(m):
+                    B[i, j] -= f * B[k, j]
+    for c in range(m):
+        for i in range(n - 1, -1, -1):
+            s = B[i, c]
+            for j in range(i + 1, n):
+                s -= A[i, j] * B[j, c]
+            B[i, c] = s / A[i, i]
+    return True
 
 
 @njit

@@ -3,7 +3,7 @@
 Each copy is exactly a :class:`coopmanip_env.env.CoopManipEnv` episode stream (same seed, same
 actions: the same observations and rewards bit for bit, a test checks it), but the copies live
 in arrays and one numba call steps all of them, calling the environment's own step
-(:func:`coopmanip_env.plant.transition`: faults, saturation, RK4, reference, sensors, reward,
+(:func:`coopmanip_env.plant.transition_into`: faults, saturation, RK4, reference, sensors, reward,
 termination) for each copy. Nothing of the physics is written twice.
 
 Three faces over one core (:class:`BatchedCoopManip`, arrays in and out):
@@ -39,8 +39,12 @@ schedules per copy); faults act at their exact times as in the environment.
 **Restrictions.** The reference must be the built-in :class:`coopmanip_env.trajectory.Lemniscate`
 (evaluated inside the compiled step); the copies must share ``n_agents`` and ``action_mode``.
 
-**parallel.** ``parallel=True`` steps the copies with ``numba.prange`` (threads); measure before
-using it (``benchmarks/bench_all.py``): on a small shared machine it may not help.
+**parallel.** ``parallel=True`` (one thread per CPU) or ``parallel=k`` (k threads) splits the
+copies into k contiguous chunks, each stepped by the compiled kernel (which releases the GIL) in
+its own thread. Each chunk is passed as its own array objects: with ``numba.prange`` over one
+set of arrays, every copy's views update the same reference counts from both threads and the
+cache-line traffic cancelled the gain (measured: no speed-up on 2 cores); with chunks the
+threads share nothing they write. Results are identical to the serial step (a test).
 """
 
 from __future__ import annotations
@@ -48,7 +52,6 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 import gymnasium
-import numba
 import numpy as np
 from gymnasium.utils import seeding
 
@@ -57,7 +60,7 @@ from coopmanip_env.dynamics import STATE_DIM
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.plant import (
     DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, _apply_faults, observe, pack_faults,
-    pack_params, param_dim, transition,
+    pack_params, param_dim, transition_into, work_dim,
 )
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, make_scenario
 from coopmanip_env.so3 import expm_so3, rot_to_quat
@@ -74,7 +77,7 @@ _SKIP, _STEP = 0, 1
 
 def _batch_step_body(
     op, params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, max_steps, actions, noise, noise_pos, noisy,
-    zero, ref_given, wrenches, obs, diag, rewards, codes, truncated,
+    zero, ref_given, wrenches, obs, diag, rewards, codes, truncated, work,
 ):
     """Step every copy b with ``op[b] == 1`` (see :class:`BatchedCoopManip`); 0, or ``-1 - (b N + i)``
     for the first non-finite action (copy b, agent i; nothing is stepped then)."""
@@ -86,7 +89,7 @@ def _batch_step_body(
                 for j in range(6):
                     if not np.isfinite(actions[b, i, j]):
                         return -1 - (b * n + i)
-    for b in numba.prange(B):
+    for b in range(B):
         if op[b] != _STEP:
             continue
         if noisy[b]:
@@ -94,8 +97,8 @@ def _batch_step_body(
             noise_pos[b] += 1
         else:
             z = zero
-        code, r = transition(params[b], x[b], lam[b], next_fault[b], fault_times[b], fault_agents[b], fault_lams[b], k[b],
-                             actions[b], z, ref_given, wrenches[b], obs[b], diag[b])
+        code, r = transition_into(params[b], x[b], lam[b], next_fault[b], fault_times[b], fault_agents[b], fault_lams[b],
+                                  k[b], actions[b], z, ref_given, wrenches[b], obs[b], diag[b], work[b])
         k[b] += 1
         rewards[b] = r
         codes[b] = code
@@ -103,8 +106,20 @@ def _batch_step_body(
     return 0
 
 
-_batch_step_serial = njit(_batch_step_body)
-_batch_step_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_batch_step_body)
+_batch_step = njit(_batch_step_body)
+
+
+def _thread_count(parallel: Any) -> int:
+    """Threads for ``parallel``: False -> 1, True -> the CPUs this process may use, k -> k."""
+    import os
+
+    if parallel is True:
+        return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+    if parallel is False or parallel is None:
+        return 1
+    if isinstance(parallel, (int, np.integer)) and parallel >= 1:
+        return int(parallel)
+    raise ConfigError(f"parallel must be a bool or a positive number of threads, got {parallel!r}")
 
 
 def _as_configs(scenario: Any, num_envs: int, configs: Sequence[ScenarioConfig] | None, overrides: dict) -> list[ScenarioConfig]:
@@ -165,8 +180,9 @@ class BatchedCoopManip:
         self.num_envs = B
         self.n_agents = n
         self.action_mode = cfgs[0].action_mode
-        self.parallel = bool(parallel)
-        self._kernel = _batch_step_parallel if parallel else _batch_step_serial
+        self.n_threads = _thread_count(parallel)
+        self.parallel = self.n_threads > 1
+        self._pool = None
         # constant data, one row per copy (identical configs share the packing work)
         packed: dict[int, tuple] = {}
         self.params = np.empty((B, param_dim(n)))
@@ -204,6 +220,7 @@ class BatchedCoopManip:
         self._ref_given = np.zeros(REF_DIM)  # unused: the reference is the Lemniscate
         self._wrenches = np.zeros((B, 4 * n, 6))
         self._diag = np.zeros((B, DIAG_DIM))
+        self._work = np.zeros((B, work_dim(n)))  # per-copy scratch: threads never share a row
         self._op = np.zeros(B, dtype=np.int8)
         self._all = np.ones(B, dtype=np.int8)
         self.render_mode = None
@@ -308,10 +325,13 @@ class BatchedCoopManip:
             obs[:] = self._obs  # inactive copies keep their last observation
         rewards = np.zeros(B)
         truncated = np.zeros(B, dtype=np.bool_)
-        status = self._kernel(op, self.params, self.x, self.lam, self.next_fault, self.fault_times, self.fault_agents,
-                              self.fault_lams, self.k, self.max_steps, a,
-                              self._noise, self._noise_pos, self._noisy, self._zero, self._ref_given, self._wrenches, obs,
-                              self._diag, rewards, self.codes, truncated)
+        arrays = (op, self.params, self.x, self.lam, self.next_fault, self.fault_times, self.fault_agents, self.fault_lams,
+                  self.k, self.max_steps, a, self._noise, self._noise_pos, self._noisy, self._zero, self._ref_given,
+                  self._wrenches, obs, self._diag, rewards, self.codes, truncated, self._work)
+        if self.n_threads == 1:
+            status = _batch_step(*arrays)
+        else:
+            status = self._step_threads(arrays)
         if status < 0:
             b, i = divmod(-1 - status, self.n_agents)
             raise ValueError(f"action of copy {b}, agent_{i} must be finite (no NaN or inf), got {a[b, i].tolist()}")
@@ -321,6 +341,37 @@ class BatchedCoopManip:
         terminated = self.codes != 0
         self._obs = obs
         return obs, rewards, terminated, truncated
+
+    #: arguments of the batch kernel that are shared by every copy (not split into chunks)
+    _SHARED_ARGS = (14, 15)  # zero noise row, given reference
+
+    def _step_threads(self, arrays: tuple) -> int:
+        """The batch kernel on ``n_threads`` contiguous chunks of copies, one thread each."""
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(self.n_threads, thread_name_prefix="coopmanip")
+            bounds = np.linspace(0, self.num_envs, self.n_threads + 1).astype(int)
+            self._chunks = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        a = arrays[10]
+        if not np.all(np.isfinite(a[arrays[0] == _STEP])):  # refuse before any chunk steps
+            bad = np.argwhere(~np.isfinite(a) & (arrays[0] == _STEP)[:, None, None])[0]
+            return -1 - (int(bad[0]) * self.n_agents + int(bad[1]))
+
+        def run(sl: slice) -> int:
+            # each chunk gets its own array objects (views), hence its own reference counts
+            return _batch_step(*(arg.copy() if j in self._SHARED_ARGS else arg[sl] for j, arg in enumerate(arrays)))
+
+        for status in self._pool.map(run, self._chunks):
+            if status < 0:  # cannot happen after the check above; kept as a guard
+                return status
+        return 0
+
+    def close(self) -> None:
+        """Stop the worker threads (``parallel``); the object stays usable (they restart on demand)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     # -- what a copy's infos would say ---------------------------------------------------------
     @property
@@ -477,6 +528,7 @@ class CoopManipVectorEnv(gymnasium.vector.VectorEnv):
         return self._flat(obs), rewards, terminated, truncated, infos
 
     def close(self, **kwargs: Any) -> None:
+        self.core.close()
         self.closed = True
 
 
@@ -546,7 +598,7 @@ def _sb3_class():
             return self._out(obs), rewards.astype(np.float32), done, infos
 
         def close(self) -> None:
-            pass
+            self.core.close()
 
         def get_attr(self, attr_name: str, indices=None) -> list:
             return [getattr(self.core, attr_name)] * len(self._get_indices(indices))

@@ -154,13 +154,23 @@ def test_parallel_kernel_gives_the_same_results():
     cfgs = _configs()
     a_rng, b_rng = np.random.default_rng(3), np.random.default_rng(3)
     serial = BatchedCoopManip(configs=cfgs)
-    par = BatchedCoopManip(configs=cfgs, parallel=True)
+    par = BatchedCoopManip(configs=cfgs, parallel=2)  # chunks of 1 and 2 copies, one thread each
+    assert par.n_threads == 2
     assert np.array_equal(serial.reset(seed=1), par.reset(seed=1))
     for _ in range(20):
         s = serial.step(_actions(a_rng, 3))
         p = par.step(_actions(b_rng, 3))
         for u, v in zip(s, p):
             assert np.array_equal(u, v)
+    # a non-finite action in the second chunk is refused before either chunk steps
+    x_before, k_before = par.x.copy(), par.k.copy()
+    bad = _actions(b_rng, 3)
+    bad = np.asarray(bad, dtype=float).reshape(3, -1)
+    bad[2, 7] = np.nan
+    with pytest.raises(ValueError, match="copy 2, agent_1"):
+        par.step(bad)
+    assert np.array_equal(par.x, x_before) and np.array_equal(par.k, k_before)
+    par.close()
 
 
 def test_importing_the_module_does_not_import_sb3():
