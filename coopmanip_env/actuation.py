@@ -32,6 +32,26 @@ def grasp_map(R: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 @njit_inline
+def actuate1(c: float, lim: float, lam: float, mode: int) -> tuple:
+    """One axis of one actuator: (produced, delivered) for the command c, limit lim >= 0 and
+    efficiency lam in (0, 1]; ``mode`` 0: ``lam sat(c)`` (paper eq. 4), 1: ``sat(lam c)``."""
+    if mode == 1:
+        # clip the delivered wrench itself, so |delivered| <= limit holds exactly (clipping
+        # u at limit / lambda instead can overshoot the limit by one rounding error)
+        d = lam * c
+        if d > lim:
+            return lim / lam, lim
+        if d < -lim:
+            return -lim / lam, -lim
+        return c, d
+    if c > lim:
+        c = lim
+    elif c < -lim:
+        c = -lim
+    return c, lam * c
+
+
+@njit_inline
 def actuate_rows(
     u: np.ndarray, uo: int, lam: np.ndarray, limit: np.ndarray, lo: int, mode: int, out: np.ndarray, po: int, do: int, n: int,
 ) -> None:
@@ -41,27 +61,7 @@ def actuate_rows(
     ``out[do + 6 i : do + 6 i + 6]`` (``out`` 1-D)."""
     for i in range(n):
         for j in range(6):
-            lim = limit[lo + 6 * i + j]
-            c = u[uo + i, j]
-            if mode == 1:
-                # clip the delivered wrench itself, so |delivered| <= limit holds exactly (clipping
-                # u at limit / lambda instead can overshoot the limit by one rounding error)
-                d = lam[i, j] * c
-                if d > lim:
-                    d = lim
-                    c = lim / lam[i, j]
-                elif d < -lim:
-                    d = -lim
-                    c = -lim / lam[i, j]
-                out[po + 6 * i + j] = c
-                out[do + 6 * i + j] = d
-                continue
-            if c > lim:
-                c = lim
-            elif c < -lim:
-                c = -lim
-            out[po + 6 * i + j] = c
-            out[do + 6 * i + j] = lam[i, j] * c
+            out[po + 6 * i + j], out[do + 6 * i + j] = actuate1(u[uo + i, j], limit[lo + 6 * i + j], lam[i, j], mode)
 
 
 @njit

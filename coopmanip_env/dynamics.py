@@ -379,40 +379,40 @@ def accelerations9(R: tuple, w0: float, w1: float, w2: float, tau: tuple, body: 
     )
 
 
+#: The load of no agent (:func:`grasp_load`).
+ZERO_LOAD = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@njit_inline
+def load_add(load: tuple, g0: float, g1: float, g2: float, f0: float, f1: float, f2: float, t0: float, t1: float, t2: float) -> tuple:
+    """``load`` (:func:`grasp_load`) plus one agent: grasp point g (body axes) and wrench [f; t]."""
+    F0, F1, F2, T0, T1, T2, K00, K01, K02, K10, K11, K12, K20, K21, K22 = load
+    return (F0 + f0, F1 + f1, F2 + f2, T0 + t0, T1 + t1, T2 + t2,
+            K00 + g0 * f0, K01 + g0 * f1, K02 + g0 * f2,
+            K10 + g1 * f0, K11 + g1 * f1, K12 + g1 * f2,
+            K20 + g2 * f0, K21 + g2 * f1, K22 + g2 * f2)
+
+
 @njit_inline
 def grasp_load(grasp: np.ndarray, go: int, delivered: np.ndarray, do: int, n: int) -> tuple:
     """The part of the agents' wrenches that does not depend on the attitude, as a 15-tuple
     ``(F (3), T (3), K (row-major 3x3))``: ``F = sum_i f_i``, ``T = sum_i t_i``,
-    ``K[d, c] = sum_i g_i[d] f_i[c]``.
+    ``K[d, c] = sum_i g_i[d] f_i[c]`` (:func:`load_add` per agent, from :data:`ZERO_LOAD`).
 
     ``grasp``: the N grasp points (body axes, m) stored row-major from ``grasp[go]``;
     ``delivered``: the N inertial wrenches [N, N m] stored row-major from ``delivered[do]``
-    (both 1-D arrays, read flat). With it the moment of the forces at P is ``sum_i (R g_i) x f_i = eps_abc (R K)_bc``
-    (:func:`wrench_from_load`): one 3x3 product per RK4 stage instead of N cross products,
-    and the grasp data is read once per step, not once per stage.
+    (both 1-D arrays, read flat). With it the moment of the forces at P is
+    ``sum_i (R g_i) x f_i = eps_abc (R K)_bc`` (:func:`wrench_from_load`): one 3x3 product per
+    RK4 stage instead of N cross products, and the grasp data is read once per step, not once
+    per stage.
     """
-    F0 = F1 = F2 = T0 = T1 = T2 = 0.0
-    K00 = K01 = K02 = K10 = K11 = K12 = K20 = K21 = K22 = 0.0
+    load = ZERO_LOAD
     for i in range(n):
-        g0, g1, g2 = grasp[go + 3 * i], grasp[go + 3 * i + 1], grasp[go + 3 * i + 2]
+        g = go + 3 * i
         r = do + 6 * i
-        f0, f1, f2 = delivered[r], delivered[r + 1], delivered[r + 2]
-        F0 += f0
-        F1 += f1
-        F2 += f2
-        T0 += delivered[r + 3]
-        T1 += delivered[r + 4]
-        T2 += delivered[r + 5]
-        K00 += g0 * f0
-        K01 += g0 * f1
-        K02 += g0 * f2
-        K10 += g1 * f0
-        K11 += g1 * f1
-        K12 += g1 * f2
-        K20 += g2 * f0
-        K21 += g2 * f1
-        K22 += g2 * f2
-    return (F0, F1, F2, T0, T1, T2, K00, K01, K02, K10, K11, K12, K20, K21, K22)
+        load = load_add(load, grasp[g], grasp[g + 1], grasp[g + 2], delivered[r], delivered[r + 1], delivered[r + 2],
+                        delivered[r + 3], delivered[r + 4], delivered[r + 5])
+    return load
 
 
 @njit_inline

@@ -23,8 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env._jit import njit, njit_inline
-from coopmanip_env.actuation import SATURATION_MODES, actuate_rows
-from coopmanip_env.dynamics import RK4_WORK, com_form, grasp_load, integrate_inplace
+from coopmanip_env.actuation import SATURATION_MODES, actuate1
+from coopmanip_env.dynamics import RK4_WORK, ZERO_LOAD, com_form, integrate_inplace, load_add
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.so3 import mm9, mrp9, quat_exp4, quat_to_rot9, rot9, t9
 from coopmanip_env.trajectory import Lemniscate, lemniscate_into
@@ -173,8 +173,8 @@ REF_DIM = 24
 
 @njit_inline
 def work_dim(n_agents: int) -> int:
-    """Length of the scratch vector of one step (:func:`transition_into`) for N agents."""
-    return 13 + RK4_WORK + REF_DIM + 12 * n_agents
+    """Length of the scratch vector of one step (:func:`transition_into`) (the same for any N)."""
+    return 13 + RK4_WORK + REF_DIM
 
 
 @njit
@@ -193,6 +193,21 @@ def _apply_faults(t: float, fault_times: np.ndarray, fault_agents: np.ndarray, f
         for j in range(6):
             lam[a, j] = fault_lams[f, j]
         next_fault[0] += 1
+
+
+@njit_inline
+def _accumulate6(wr: np.ndarray, r: int, wgt: float, first: bool, a0: float, a1: float, a2: float, a3: float, a4: float,
+                 a5: float) -> None:
+    """Row r of wr (rows, 6) <- (first: =, else: +=) wgt * a."""
+    if first:
+        wr[r, 0], wr[r, 1], wr[r, 2], wr[r, 3], wr[r, 4], wr[r, 5] = wgt * a0, wgt * a1, wgt * a2, wgt * a3, wgt * a4, wgt * a5
+    else:
+        wr[r, 0] += wgt * a0
+        wr[r, 1] += wgt * a1
+        wr[r, 2] += wgt * a2
+        wr[r, 3] += wgt * a3
+        wr[r, 4] += wgt * a4
+        wr[r, 5] += wgt * a5
 
 
 @njit_inline
@@ -233,20 +248,15 @@ def env_step(
     t0 = k * dt
     t1 = (k + 1) * dt
     n_faults = fault_times.shape[0]
-    # scratch: next state (13) | RK4 (RK4_WORK) | reference (REF_DIM) | a piece's produced (6 N), delivered (6 N)
+    # scratch: next state (13) | RK4 (RK4_WORK) | reference (REF_DIM)
     xo = 0
     rko = 13
     refo = 13 + RK4_WORK
-    po = refo + REF_DIM
-    do = po + 6 * n
     rk = work[rko : rko + RK4_WORK]
     for i in range(13):
         work[xo + i] = x[i]
-    for i in range(n):
-        for j in range(6):
-            wr[n + i, j] = 0.0
-            wr[2 * n + i, j] = 0.0
     t = t0
+    first = True
     while True:
         _apply_faults(t + tol, fault_times, fault_agents, fault_lams, lam, next_fault)
         t_end = t1
@@ -254,14 +264,25 @@ def env_step(
             t_end = fault_times[next_fault[0]]
         h = t_end - t
         ns = max(1, int(round(n_sub * h / dt)))
-        actuate_rows(wr, 0, lam, params, lim_o, mode, work, po, do, n)
-        load = grasp_load(params, grasp_o, work, do, n)
-        integrate_inplace(work[xo : xo + 13], h, ns, body, load, rk)
         wgt = h / (t1 - t0)  # weights sum to 1: exactly 1.0 for an undivided period
+        # one pass per agent: saturation and efficiency, the attitude-free load, the reported
+        # (duration-weighted) wrenches (fused: each separate pass over the N x 6 arrays costs
+        # as much as its arithmetic)
+        load = ZERO_LOAD
         for i in range(n):
-            for j in range(6):
-                wr[n + i, j] += wgt * work[po + 6 * i + j]
-                wr[2 * n + i, j] += wgt * work[do + 6 * i + j]
+            lo = lim_o + 6 * i
+            p0, d0 = actuate1(wr[i, 0], params[lo], lam[i, 0], mode)
+            p1, d1 = actuate1(wr[i, 1], params[lo + 1], lam[i, 1], mode)
+            p2, d2 = actuate1(wr[i, 2], params[lo + 2], lam[i, 2], mode)
+            p3, d3 = actuate1(wr[i, 3], params[lo + 3], lam[i, 3], mode)
+            p4, d4 = actuate1(wr[i, 4], params[lo + 4], lam[i, 4], mode)
+            p5, d5 = actuate1(wr[i, 5], params[lo + 5], lam[i, 5], mode)
+            g = grasp_o + 3 * i
+            load = load_add(load, params[g], params[g + 1], params[g + 2], d0, d1, d2, d3, d4, d5)
+            _accumulate6(wr, n + i, wgt, first, p0, p1, p2, p3, p4, p5)
+            _accumulate6(wr, 2 * n + i, wgt, first, d0, d1, d2, d3, d4, d5)
+        integrate_inplace(work[xo : xo + 13], h, ns, body, load, rk)
+        first = False
         t = t_end
         if t_end >= t1 - tol:
             break

@@ -338,8 +338,10 @@ def gauss_solve_into(A: np.ndarray, B: np.ndarray) -> bool:
                     A[i, j] -= f * A[k, j]
                 for j in range(m):
                     B[i, j] -= f * B[k, j]
-    for c in range(m):
-        for i in range(n - 1, -1, -1):
+    # back substitution, row by row across all columns (the columns' dependency chains are
+    # independent, so their divisions overlap; each column's arithmetic is unchanged)
+    for i in range(n - 1, -1, -1):
+        for c in range(m):
             s = B[i, c]
             for j in range(i + 1, n):
                 s -= A[i, j] * B[j, c]
