@@ -6,10 +6,13 @@ Measured (wall clock; medians over repetitions, with the spread where it says so
 
 1. one PettingZoo ``step()`` of paper-1 with N = 4 (median, p10, p90) [us];
 2. the batched environment (coopmanip_env.vector.BatchedCoopManip): env-steps/s for
-   B = 1, 64, 1024, 4096 copies (one compiled call per batch step);
+   B = 1, 64, 1024, 4096 copies (one compiled call per batch step), on one thread ("serial")
+   and on one thread per CPU ("parallel", BatchedCoopManip(parallel=True));
 3. closed-loop real-time factor (simulated s / wall s) of scenario 3 (paper-3) with the indirect
-   and the direct controller, through the public API (controllers.runner.simulate_api), the
-   compiled runner (simulate) and the batched compiled runner (simulate_batch), per core;
+   and the direct controller: through the public API (the user's loop
+   ``obs = env.step(policy(obs))``, and controllers.runner.simulate_api, which also records the
+   metrics and traces), the compiled runner (simulate) and the batched compiled runner
+   (simulate_batch), per core;
 4. stable-baselines3 PPO training steps/s on the batched env and on Pendulum-v1 (same PPO
    settings, same number of parallel environments);
 5. first call: ``python -c "import coopmanip_env"``, and import + construct + reset + first step
@@ -96,6 +99,21 @@ def bench_batched(sizes: tuple, parallel: bool, budget_s: float) -> dict:
 # ------------------------------------------------------------------------------------------
 # 3. closed loop
 # ------------------------------------------------------------------------------------------
+def _user_loop(ctrl_name: str, seed: int, duration: float) -> float:
+    """Wall time of the loop a user writes: ``obs = env.step(policy(obs))`` until the episode ends."""
+    from controllers.runner import make_controller
+    from coopmanip_env.env import CoopManipEnv
+
+    env = CoopManipEnv("paper-3", duration=duration)
+    policy = make_controller(ctrl_name, env)
+    t0 = time.perf_counter()
+    obs, infos = env.reset(seed=seed)
+    policy.reset(obs, infos)
+    while env.agents:
+        obs, _r, _te, _tr, infos = env.step(policy(obs))
+    return time.perf_counter() - t0
+
+
 def bench_closed_loop(controllers: tuple, api_duration: float, compiled_duration: float, batch_seeds: int, parallel: bool) -> dict:
     from controllers import runner
 
@@ -104,12 +122,14 @@ def bench_closed_loop(controllers: tuple, api_duration: float, compiled_duration
         res = {}
         runner.simulate("paper-3", ctrl, seed=0, duration=0.5)  # compile / load
         runner.simulate_api("paper-3", ctrl, seed=0, duration=0.5)
+        ts = [_user_loop(ctrl, rep, api_duration) for rep in range(3)]
+        res["api"] = {"rtf": api_duration / float(np.median(ts)), "sim_s": api_duration, "wall_s": float(np.median(ts))}
         ts = []
         for rep in range(3):
             t0 = time.perf_counter()
             runner.simulate_api("paper-3", ctrl, seed=rep, duration=api_duration)
             ts.append(time.perf_counter() - t0)
-        res["api"] = {"rtf": api_duration / float(np.median(ts)), "sim_s": api_duration, "wall_s": float(np.median(ts))}
+        res["api_recorded"] = {"rtf": api_duration / float(np.median(ts)), "sim_s": api_duration, "wall_s": float(np.median(ts))}
         ts = []
         for rep in range(3):
             t0 = time.perf_counter()
@@ -311,7 +331,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--quick", action="store_true", help="shorter runs (noisier)")
     ap.add_argument("--no-ppo", action="store_true", help="skip the SB3 PPO comparison")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-compile subprocess (30-90 s)")
-    ap.add_argument("--parallel", action="store_true", help="also measure the numba.prange kernels")
+    ap.add_argument("--parallel", action="store_true", help="also measure the batch runner with parallel=True")
     ap.add_argument("--json", default=str(HERE / "results.json"), help="where to write the results (default benchmarks/results.json)")
     args = ap.parse_args(argv)
     q = args.quick
@@ -323,9 +343,8 @@ def main(argv: list[str] | None = None) -> dict:
     res["pettingzoo_step_us"] = bench_pettingzoo_step(5000 if q else 20000)
     print(f"  PettingZoo step: {res['pettingzoo_step_us']['median']:.1f} us", flush=True)
     sizes = (1, 64, 1024, 4096)
-    res["batched"] = {"serial": bench_batched(sizes, False, 1.0 if q else 3.0)}
-    if args.parallel:
-        res["batched"]["parallel"] = bench_batched(sizes, True, 1.0 if q else 3.0)
+    # "parallel": one thread per CPU (BatchedCoopManip(parallel=True)), the way to use the machine
+    res["batched"] = {"serial": bench_batched(sizes, False, 1.0 if q else 3.0), "parallel": bench_batched(sizes, True, 1.0 if q else 3.0)}
     print("  batched env done", flush=True)
     res["closed_loop"] = bench_closed_loop(("indirect", "direct"), 5.0 if q else 20.0, 40.0 if q else 260.0, 2 if q else 4, False)
     if args.parallel:
@@ -366,20 +385,22 @@ def format_table(res: dict) -> str:
             row(f"batched env ({mode})", data["skipped"])
             continue
         for B, d in data.items():
-            key = "batched_steps_per_s_B4096" if (B == 4096 and mode == "serial") else None
+            key = "batched_steps_per_s_B4096" if (B == 4096 and mode == "parallel") else None
             row(f"batched env ({mode}), B={B} [env-steps/s]", d["steps_per_s"], key,
                 f"{d['step_us']:.0f} us per batch step; numpy peer {1e6 / peer:,.0f}/s -> x{d['steps_per_s'] * peer / 1e6:.1f}")
     vm = res["peers"]["vmas_transport"]
     if "skipped" in vm:
         row("  VMAS transport", vm["skipped"])
     else:
-        ours = res["batched"]["serial"]
+        ours = res["batched"]["parallel"]  # VMAS uses every core too (torch threads)
         for B, d in vm.items():
             ratio = ours[B]["steps_per_s"] / d["steps_per_s"] if B in ours else float("nan")
             row(f"  VMAS transport, B={B} [env-steps/s]", d["steps_per_s"], None, f"ours / VMAS = {ratio:.2f}")
     for ctrl, d in res["closed_loop"].items():
         row(f"paper-3 {ctrl}: public API [x real time]", d["api"]["rtf"], "rtf_api_indirect" if ctrl == "indirect" else None,
-            f"{d['api']['sim_s']:.0f} s simulated")
+            f"{d['api']['sim_s']:.0f} s simulated, loop obs = env.step(policy(obs))")
+        if "api_recorded" in d:
+            row(f"paper-3 {ctrl}: simulate_api [x real time]", d["api_recorded"]["rtf"], None, "the same loop + metrics and traces recorded")
         row(f"paper-3 {ctrl}: compiled simulate [x real time]", d["compiled"]["rtf"], None, f"{d['compiled']['sim_s']:.0f} s simulated")
         b = d["batch"]
         if "skipped" in b:

@@ -56,6 +56,7 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from coopmanip_env._jit import njit
+from coopmanip_env._threads import ChunkRunner, thread_count
 from coopmanip_env.dynamics import STATE_DIM
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.plant import (
@@ -107,19 +108,6 @@ def _batch_step_body(
 
 
 _batch_step = njit(_batch_step_body)
-
-
-def _thread_count(parallel: Any) -> int:
-    """Threads for ``parallel``: False -> 1, True -> the CPUs this process may use, k -> k."""
-    import os
-
-    if parallel is True:
-        return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
-    if parallel is False or parallel is None:
-        return 1
-    if isinstance(parallel, (int, np.integer)) and parallel >= 1:
-        return int(parallel)
-    raise ConfigError(f"parallel must be a bool or a positive number of threads, got {parallel!r}")
 
 
 def _as_configs(scenario: Any, num_envs: int, configs: Sequence[ScenarioConfig] | None, overrides: dict) -> list[ScenarioConfig]:
@@ -180,9 +168,12 @@ class BatchedCoopManip:
         self.num_envs = B
         self.n_agents = n
         self.action_mode = cfgs[0].action_mode
-        self.n_threads = _thread_count(parallel)
+        try:
+            self.n_threads = thread_count(parallel)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
         self.parallel = self.n_threads > 1
-        self._pool = None
+        self._runner: ChunkRunner | None = None
         # constant data, one row per copy (identical configs share the packing work)
         packed: dict[int, tuple] = {}
         self.params = np.empty((B, param_dim(n)))
@@ -311,17 +302,26 @@ class BatchedCoopManip:
             raise ValueError(f"actions must have shape ({B}, {n * 6}) or ({B}, {n}, 6), got {np.shape(actions)}")
         return np.ascontiguousarray(a)
 
-    def step(self, actions: Any, active: np.ndarray | None = None) -> tuple:
+    def step(self, actions: Any, active: np.ndarray | None = None, out: np.ndarray | None = None) -> tuple:
         """Step the copies (all, or those with ``active[b]``): (obs, rewards, terminated, truncated).
 
+        ``obs`` is a fresh (B, N, OBS_DIM) array, or ``out`` (a C-contiguous float64 array of that
+        shape, overwritten) if given: a caller that converts the observations anyway (the SB3
+        face, to float32) saves allocating and page-faulting B x N x 49 doubles per step.
         Raises ValueError naming the copy and agent of a non-finite action (nothing is stepped).
         """
         a = self._actions(actions)
         B = self.num_envs
         op = self._all if active is None else np.asarray(active, dtype=np.int8)
         self._ensure_noise_rows()
-        obs = np.empty((B, self.n_agents, OBS_DIM))
-        if active is not None:
+        shape = (B, self.n_agents, OBS_DIM)
+        if out is None:
+            obs = np.empty(shape)
+        elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}, got {out.dtype} {out.shape}")
+        else:
+            obs = out
+        if active is not None and obs is not self._obs:
             obs[:] = self._obs  # inactive copies keep their last observation
         rewards = np.zeros(B)
         truncated = np.zeros(B, dtype=np.bool_)
@@ -342,36 +342,23 @@ class BatchedCoopManip:
         self._obs = obs
         return obs, rewards, terminated, truncated
 
-    #: arguments of the batch kernel that are shared by every copy (not split into chunks)
-    _SHARED_ARGS = (14, 15)  # zero noise row, given reference
-
     def _step_threads(self, arrays: tuple) -> int:
         """The batch kernel on ``n_threads`` contiguous chunks of copies, one thread each."""
-        if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(self.n_threads, thread_name_prefix="coopmanip")
-            bounds = np.linspace(0, self.num_envs, self.n_threads + 1).astype(int)
-            self._chunks = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]
-        a = arrays[10]
-        if not np.all(np.isfinite(a[arrays[0] == _STEP])):  # refuse before any chunk steps
-            bad = np.argwhere(~np.isfinite(a) & (arrays[0] == _STEP)[:, None, None])[0]
+        if self._runner is None:
+            self._runner = ChunkRunner(_batch_step, self.num_envs, self.n_threads, shared=(14, 15))  # zero row, reference
+        op, a = arrays[0], arrays[10]
+        if not np.all(np.isfinite(a[op == _STEP])):  # refuse before any chunk steps
+            bad = np.argwhere(~np.isfinite(a) & (op == _STEP)[:, None, None])[0]
             return -1 - (int(bad[0]) * self.n_agents + int(bad[1]))
-
-        def run(sl: slice) -> int:
-            # each chunk gets its own array objects (views), hence its own reference counts
-            return _batch_step(*(arg.copy() if j in self._SHARED_ARGS else arg[sl] for j, arg in enumerate(arrays)))
-
-        for status in self._pool.map(run, self._chunks):
+        for status in self._runner(*arrays):
             if status < 0:  # cannot happen after the check above; kept as a guard
                 return status
         return 0
 
     def close(self) -> None:
         """Stop the worker threads (``parallel``); the object stays usable (they restart on demand)."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        if self._runner is not None:
+            self._runner.close()
 
     # -- what a copy's infos would say ---------------------------------------------------------
     @property
@@ -561,6 +548,7 @@ def _sb3_class():
             act_space = gymnasium.spaces.Box(act_space.low.astype(np.float32), act_space.high.astype(np.float32), act_space.shape, np.float32)
             super().__init__(core.num_envs, obs_space, act_space)
             self._actions = None
+            self._buf: np.ndarray | None = None  # the core's float64 observations, reused each step
             self._seeds: list | None = None
             self._started = False
 
@@ -586,7 +574,9 @@ def _sb3_class():
 
         def step_wait(self):
             core = self.core
-            obs, rewards, terminated, truncated = core.step(self._actions)
+            if self._buf is None:
+                self._buf = np.empty((self.num_envs, core.n_agents, OBS_DIM))
+            obs, rewards, terminated, truncated = core.step(self._actions, out=self._buf)  # converted below
             done = terminated | truncated
             infos = [{} for _ in range(self.num_envs)]
             if done.any():
