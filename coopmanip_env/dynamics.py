@@ -193,6 +193,67 @@ def mass_matrix(R: np.ndarray, theta: np.ndarray) -> np.ndarray:
     return M
 
 
+@njit
+def mass_matrix_solve_into(R: np.ndarray, theta: np.ndarray, B: np.ndarray) -> bool:
+    """``B (6, k) <- M(x, theta)^-1 B`` in place for k right-hand sides (no allocation, no 6x6
+    factorisation).
+
+    Block elimination: with c = R h, ``M [x_v; x_w] = [a_v; a_w]`` gives
+    ``S x_w = a_w - c x (a_v / m)`` and ``x_v = a_v / m + (c x x_w) / m``, where the Schur
+    complement ``S = I_P + [c]x [c]x / m`` is the inertia about the centre of mass in inertial
+    axes (positive definite for physically consistent theta), inverted by cofactors. Returns
+    False (B unchanged) if M is singular (m = 0 or det S = 0).
+    """
+    R9 = rot9(R)
+    c0, c1, c2 = _com_offset3(R9, theta)
+    IP = _inertia_at_p9(R9, theta)
+    m = theta[0]
+    if m == 0.0:
+        return False
+    im = 1.0 / m
+    cc = c0 * c0 + c1 * c1 + c2 * c2
+    # S = I_P + (c c^T - |c|^2 I3) / m
+    s00 = IP[0] + (c0 * c0 - cc) * im
+    s01 = IP[1] + (c0 * c1) * im
+    s02 = IP[2] + (c0 * c2) * im
+    s10 = IP[3] + (c1 * c0) * im
+    s11 = IP[4] + (c1 * c1 - cc) * im
+    s12 = IP[5] + (c1 * c2) * im
+    s20 = IP[6] + (c2 * c0) * im
+    s21 = IP[7] + (c2 * c1) * im
+    s22 = IP[8] + (c2 * c2 - cc) * im
+    k00 = s11 * s22 - s12 * s21
+    k10 = s12 * s20 - s10 * s22
+    k20 = s10 * s21 - s11 * s20
+    det = s00 * k00 + s01 * k10 + s02 * k20
+    if det == 0.0:
+        return False
+    idet = 1.0 / det
+    # S^-1 (cofactors)
+    i00, i10, i20 = k00 * idet, k10 * idet, k20 * idet
+    i01 = (s02 * s21 - s01 * s22) * idet
+    i11 = (s00 * s22 - s02 * s20) * idet
+    i21 = (s01 * s20 - s00 * s21) * idet
+    i02 = (s01 * s12 - s02 * s11) * idet
+    i12 = (s02 * s10 - s00 * s12) * idet
+    i22 = (s00 * s11 - s01 * s10) * idet
+    for j in range(B.shape[1]):
+        u0, u1, u2 = B[0, j] * im, B[1, j] * im, B[2, j] * im
+        r0 = B[3, j] - (c1 * u2 - c2 * u1)
+        r1 = B[4, j] - (c2 * u0 - c0 * u2)
+        r2 = B[5, j] - (c0 * u1 - c1 * u0)
+        x0 = i00 * r0 + i01 * r1 + i02 * r2
+        x1 = i10 * r0 + i11 * r1 + i12 * r2
+        x2 = i20 * r0 + i21 * r1 + i22 * r2
+        B[0, j] = u0 + (c1 * x2 - c2 * x1) * im
+        B[1, j] = u1 + (c2 * x0 - c0 * x2) * im
+        B[2, j] = u2 + (c0 * x1 - c1 * x0) * im
+        B[3, j] = x0
+        B[4, j] = x1
+        B[5, j] = x2
+    return True
+
+
 @njit_inline
 def coriolis_matrix_into(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarray, C: np.ndarray) -> None:
     """``C <- coriolis_matrix(R, v, w, theta)`` (6, 6), preallocated (no allocation)."""

@@ -99,7 +99,7 @@ def _batch_step_body(
         else:
             z = zero
         code, r = transition_into(params[b], x[b], lam[b], next_fault[b], fault_times[b], fault_agents[b], fault_lams[b],
-                                  k[b], actions[b], z, ref_given, wrenches[b], obs[b], diag[b], work[b])
+                                  k[b], actions[b], z, ref_given, wrenches[b], obs[b], diag[b], work)
         k[b] += 1
         rewards[b] = r
         codes[b] = code
@@ -211,7 +211,7 @@ class BatchedCoopManip:
         self._ref_given = np.zeros(REF_DIM)  # unused: the reference is the Lemniscate
         self._wrenches = np.zeros((B, 4 * n, 6))
         self._diag = np.zeros((B, DIAG_DIM))
-        self._work = np.zeros((B, work_dim(n)))  # per-copy scratch: threads never share a row
+        self._work = np.zeros(work_dim(n))  # one step's scratch, reused copy after copy (one per thread)
         self._op = np.zeros(B, dtype=np.int8)
         self._all = np.ones(B, dtype=np.int8)
         self.render_mode = None
@@ -345,7 +345,8 @@ class BatchedCoopManip:
     def _step_threads(self, arrays: tuple) -> int:
         """The batch kernel on ``n_threads`` contiguous chunks of copies, one thread each."""
         if self._runner is None:
-            self._runner = ChunkRunner(_batch_step, self.num_envs, self.n_threads, shared=(14, 15))  # zero row, reference
+            # passed whole to each chunk (own copies): the zero noise row, the given reference, the scratch
+            self._runner = ChunkRunner(_batch_step, self.num_envs, self.n_threads, shared=(14, 15, 22))
         op, a = arrays[0], arrays[10]
         if not np.all(np.isfinite(a[op == _STEP])):  # refuse before any chunk steps
             bad = np.argwhere(~np.isfinite(a) & (op == _STEP)[:, None, None])[0]
