@@ -181,10 +181,56 @@ def bench_ppo(total_steps: int, n_envs: int) -> dict:
         model.learn(total_steps, reset_num_timesteps=False)
         return total_steps / (time.perf_counter() - t0)
 
-    ours = run(lambda: make_sb3_vec_env("paper-1", n_envs, action_mode="normalized", max_cycles=500))
+    make_ours = lambda: make_sb3_vec_env("paper-1", n_envs, action_mode="normalized", max_cycles=500)  # noqa: E731
+    ours = run(make_ours)
     pend = run(lambda: make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0))
-    return {"coopmanip_steps_per_s": ours, "pendulum_steps_per_s": pend, "ratio": ours / pend, "total_steps": total_steps,
-            "n_envs": n_envs, "n_steps": n_steps, "batch_size": 64, "n_epochs": 10}
+    # the same learner on a VecEnv of the same spaces that computes nothing: what PPO itself costs
+    null = run(lambda: _null_vec_env(make_ours()))
+    return {"coopmanip_steps_per_s": ours, "pendulum_steps_per_s": pend, "null_env_steps_per_s": null, "ratio": ours / pend,
+            "simulator_share": 1.0 - ours / null, "total_steps": total_steps, "n_envs": n_envs, "n_steps": n_steps,
+            "batch_size": 64, "n_epochs": 10}
+
+
+def _null_vec_env(like):
+    """An SB3 VecEnv with the spaces of ``like`` whose step returns zeros (500-step episodes)."""
+    from stable_baselines3.common.vec_env import VecEnv
+
+    class NullVecEnv(VecEnv):
+        def __init__(self) -> None:
+            super().__init__(like.num_envs, like.observation_space, like.action_space)
+            self._obs = np.zeros((like.num_envs, *like.observation_space.shape), dtype=like.observation_space.dtype)
+            self._t = 0
+
+        def reset(self):
+            self._t = 0
+            return self._obs.copy()
+
+        def step_async(self, actions) -> None:
+            pass
+
+        def step_wait(self):
+            self._t += 1
+            done = np.full(self.num_envs, self._t % 500 == 0)
+            infos = [{"terminal_observation": self._obs[0].copy(), "TimeLimit.truncated": True} if d else {} for d in done]
+            return self._obs.copy(), np.zeros(self.num_envs, dtype=np.float32), done, infos
+
+        def close(self) -> None:
+            pass
+
+        def get_attr(self, attr_name, indices=None):
+            return [None] * self.num_envs
+
+        def set_attr(self, attr_name, value, indices=None) -> None:
+            pass
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [None] * self.num_envs
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False] * self.num_envs
+
+    like.close()
+    return NullVecEnv()
 
 
 # ------------------------------------------------------------------------------------------
@@ -418,6 +464,9 @@ def format_table(res: dict) -> str:
         row("SB3 PPO on the batched env [steps/s]", ppo["coopmanip_steps_per_s"], None, f"{ppo['n_envs']} envs, {ppo['total_steps']} steps")
         row("SB3 PPO on Pendulum-v1 [steps/s]", ppo["pendulum_steps_per_s"], None, "same PPO settings")
         row("  ratio batched env / Pendulum", ppo["ratio"], "ppo_ratio_vs_pendulum")
+        if "null_env_steps_per_s" in ppo:
+            row("SB3 PPO on a null VecEnv of the same spaces [steps/s]", ppo["null_env_steps_per_s"], None,
+                f"the simulator's share of training time: {100 * ppo['simulator_share']:.1f}%")
     fc = res["first_call"]
     row("python -c 'import coopmanip_env' [s]", fc["python_import_s"], None, "interpreter start included")
     c = fc["cached"]
