@@ -73,8 +73,18 @@ any ``dt``:
   for a single face this does not increase the Lyapunov term, to first order); a large one
   (absurd dt or an unprojected velocity) makes it shorten the step by bisection on the step
   length (at worst the estimate is frozen for that step). Every result is checked: inside the
-  enlarged box and J positive definite (``lambda_min > MIN_REL_EIG * lambda_max``). theta is
-  never clipped coordinate-wise (that can break positive definiteness).
+  enlarged box and J numerically positive definite. The exact criterion (``_well_conditioned``)
+  is ``tr J > 0`` and ``J - MIN_REL_EIG tr(J) I4`` positive definite (all LDL^T pivots > 0),
+  i.e. ``lambda_min(J) > MIN_REL_EIG * tr(J)``; since ``lambda_max <= tr J <= 4 lambda_max``
+  it lies between ``lambda_min > MIN_REL_EIG * lambda_max`` (implied) and
+  ``lambda_min > 4 MIN_REL_EIG * lambda_max`` (sufficient), and costs one 4x4 factorisation
+  instead of an eigenvalue solve. theta is never clipped coordinate-wise (that can break
+  positive definiteness).
+
+Speed: every kernel has an allocation-free form ``_name_ws(..., out, work)`` writing into
+caller-provided arrays (``*_WORK`` scratch sizes below); the public function allocates its
+output and scratch and calls it, so both are the same code. The controllers' team steps pass
+one scratch buffer for the whole team.
 
 These safeguards act only at the discrete level; their effect on the Lyapunov function is
 O(overshoot), not exactly sign-definite when several faces are corrected at once.
@@ -86,9 +96,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coopmanip_env._jit import njit
-from coopmanip_env.dynamics import PSEUDO_INERTIA_BASIS, pseudo_inertia, theta_from_pseudo_inertia
-from coopmanip_env.so3 import eigh4_into, eigvalsh4, mm
+from coopmanip_env._jit import njit, njit_inline
+from coopmanip_env.dynamics import (
+    PSEUDO_INERTIA_BASIS,
+    pseudo_inertia,
+    pseudo_inertia_into,
+    theta_from_pseudo_inertia,
+    theta_from_pseudo_inertia_into,
+)
+from coopmanip_env.so3 import eigh4_inplace, mm, mm_into
 
 # The three constants below are compile-time constants of the kernels. They are deliberately not
 # default arguments: numba dispatches calls that omit default arguments through a slow Python
@@ -100,8 +116,10 @@ from coopmanip_env.so3 import eigh4_into, eigvalsh4, mm
 MAX_LOG_STEP = 10.0
 #: Number of bisection iterations of :func:`theta_step` (smallest nonzero step dt / 2^24).
 N_BISECT = 24
-#: Smallest accepted ``lambda_min(J) / lambda_max(J)`` after :func:`theta_step`
-#: (keeps J numerically positive definite, far below any physical object's ratio).
+#: Relative eigenvalue floor of J after :func:`theta_step` (and of the direct controller's
+#: checks): accepted iff ``lambda_min(J) > MIN_REL_EIG * tr(J)`` (tested by a factorisation, see
+#: the module docstring; within a factor 4 of ``lambda_min / lambda_max > MIN_REL_EIG``). Keeps
+#: J numerically positive definite, far below any physical object's ratio.
 MIN_REL_EIG = 1e-10
 
 __all__ = [
@@ -124,15 +142,9 @@ __all__ = [
 # ----------------------------------------------------------------------------------------
 # Natural gradient
 # ----------------------------------------------------------------------------------------
-@njit
-def B_matrix(c: np.ndarray) -> np.ndarray:
-    """B(c) (4, 4), symmetric, with ``tr(B(c) J(d)) = c . d`` for every d (SPEC 6 closed form).
-
-    ``c`` (10,) in theta order ``[c_m, c_hx, c_hy, c_hz, c_xx, c_yy, c_zz, c_xy, c_yz, c_zx]``.
-    """
-    if c.shape[0] != 10:
-        raise ValueError("B_matrix: c must have shape (10,)")
-    B = np.empty((4, 4))
+@njit_inline
+def B_matrix_into(c: np.ndarray, B: np.ndarray) -> None:
+    """``B (4, 4) <- B_matrix(c)``, preallocated (no allocation, no shape check)."""
     B[0, 0] = c[5] + c[6]
     B[1, 1] = c[4] + c[6]
     B[2, 2] = c[4] + c[5]
@@ -142,6 +154,18 @@ def B_matrix(c: np.ndarray) -> np.ndarray:
     B[0, 2] = B[2, 0] = -0.5 * c[9]
     for k in range(3):
         B[k, 3] = B[3, k] = 0.5 * c[1 + k]
+
+
+@njit
+def B_matrix(c: np.ndarray) -> np.ndarray:
+    """B(c) (4, 4), symmetric, with ``tr(B(c) J(d)) = c . d`` for every d (SPEC 6 closed form).
+
+    ``c`` (10,) in theta order ``[c_m, c_hx, c_hy, c_hz, c_xx, c_yy, c_zz, c_xy, c_yz, c_zx]``.
+    """
+    if c.shape[0] != 10:
+        raise ValueError("B_matrix: c must have shape (10,)")
+    B = np.empty((4, 4))
+    B_matrix_into(c, B)
     return B
 
 
@@ -151,16 +175,49 @@ def _jbj(J: np.ndarray, B: np.ndarray) -> np.ndarray:
     return mm(mm(J, B), J)
 
 
+#: Scratch sizes (float64 entries) of the allocation-free forms ``*_ws(..., work)`` below: the
+#: public functions allocate one such buffer per call, the controllers' team steps pass one
+#: buffer for the whole team (``work`` needs at least this many entries; nothing is kept in it
+#: between calls).
+NATURAL_VELOCITY_WORK = 64
+PROJECT_THETA_WORK = 84
+GEODESIC_FACTORS_WORK = 32 + 32
+GEODESIC_EVAL_WORK = 20
+SPD_GEODESIC_STEP_WORK = 52 + 48
+THETA_STEP_WORK = 62 + 48
+
+
+@njit_inline
+def _m4(work: np.ndarray, k: int) -> np.ndarray:
+    """The (4, 4) view of work[k : k + 16]."""
+    return work[k : k + 16].reshape((4, 4))
+
+
+@njit
+def _natural_velocity_ws(theta: np.ndarray, c: np.ndarray, gamma: float, out: np.ndarray, work: np.ndarray) -> None:
+    """``out (10,) <- natural_velocity(theta, c, gamma)``; work: :data:`NATURAL_VELOCITY_WORK`."""
+    J, B, JB, JBJ = _m4(work, 0), _m4(work, 16), _m4(work, 32), _m4(work, 48)
+    pseudo_inertia_into(theta, J)
+    B_matrix_into(c, B)
+    mm_into(J, B, JB)
+    mm_into(JB, J, JBJ)
+    for i in range(4):
+        for j in range(4):
+            JBJ[i, j] = gamma * JBJ[i, j]
+    theta_from_pseudo_inertia_into(JBJ, out)
+
+
 @njit
 def natural_velocity(theta: np.ndarray, c: np.ndarray, gamma: float) -> np.ndarray:
     """``gamma * g(theta)^-1 c`` (10,) through ``J(g^-1 c) = J B(c) J`` (no 10x10 matrix).
 
     ``theta`` (10,) with J(theta) positive definite (not checked here), ``c`` (10,).
     """
-    if theta.shape[0] != 10:
-        raise ValueError("natural_velocity: theta must have shape (10,)")
-    J = pseudo_inertia(theta)
-    return theta_from_pseudo_inertia(gamma * _jbj(J, B_matrix(c)))
+    if theta.shape[0] != 10 or c.shape[0] != 10:
+        raise ValueError("natural_velocity: theta and c must have shape (10,)")
+    out = np.empty(10)
+    _natural_velocity_ws(theta, c, gamma, out, np.empty(NATURAL_VELOCITY_WORK))
+    return out
 
 
 @njit
@@ -184,80 +241,211 @@ def metric(theta: np.ndarray) -> np.ndarray:
 # SPD geodesic step
 # ----------------------------------------------------------------------------------------
 @njit
-def _geodesic_factors(
-    theta: np.ndarray, theta_dot: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Factors of the geodesic ``J(s) = J^1/2 expm(s J^-1/2 S J^-1/2) J^1/2``, S = J(theta_dot).
+def _geodesic_prep_ws(theta: np.ndarray, theta_dot: np.ndarray, L: np.ndarray, M: np.ndarray, work: np.ndarray) -> float:
+    """The geodesic ``J(s) = L expm(s M) L^T`` through J(theta) with tangent S = J(theta_dot):
+    the Cholesky factor ``J = L L^T`` into L (4, 4) (lower triangular, upper part zero) and the
+    symmetric ``M = L^-1 S L^-T`` into M (4, 4). Returns ``||M||_F``. work: 32 entries.
+    Raises ValueError if J(theta) is not PD.
 
-    Any factor ``J = L L^T`` gives the same J(s): with ``L^-1 S L^-T = U diag(mu) U^T``,
-    ``J(s) = F diag(exp(s mu)) F^T``, ``F = L U``, and mu are the eigenvalues of
-    ``J^-1/2 S J^-1/2`` (a similar matrix). L is the Cholesky factor (no eigendecomposition of
-    J); the symmetric 4x4 eigenproblem is solved by :func:`coopmanip_env.so3.eigh4_into`.
-    Returns (F (4, 4), mu (4,)). Raises ValueError if J(theta) is not PD.
+    Any factor ``J = L L^T`` gives the same curve as ``J^1/2 expm(s J^-1/2 S J^-1/2) J^1/2``
+    (M is similar to ``J^-1/2 S J^-1/2``), so no eigendecomposition of J is needed.
     """
-    J = pseudo_inertia(theta)
-    L = np.zeros((4, 4))
+    J, S = _m4(work, 0), _m4(work, 16)
+    pseudo_inertia_into(theta, J)
+    for i in range(4):
+        for j in range(4):
+            L[i, j] = 0.0
     for j in range(4):
-        d = J[j, j]
+        dj = J[j, j]
         for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if not d > 0.0:
+            dj -= L[j, k] * L[j, k]
+        if not dj > 0.0:
             raise ValueError("spd_geodesic_step: J(theta) is not positive definite")
-        ljj = np.sqrt(d)
+        ljj = np.sqrt(dj)
         L[j, j] = ljj
         for i in range(j + 1, 4):
             acc = J[i, j]
             for k in range(j):
                 acc -= L[i, k] * L[j, k]
             L[i, j] = acc / ljj
-    S = pseudo_inertia(theta_dot)
-    Y = np.empty((4, 4))  # Y = L^-1 S (forward substitution, column by column)
+    pseudo_inertia_into(theta_dot, S)
+    Y = J  # J is no longer needed: Y = L^-1 S (forward substitution, column by column)
     for c in range(4):
         for i in range(4):
             acc = S[i, c]
             for k in range(i):
                 acc -= L[i, k] * Y[k, c]
             Y[i, c] = acc / L[i, i]
-    M = np.empty((4, 4))  # M = L^-1 S L^-T = L^-1 Y^T (S symmetric): column c from row c of Y
-    for c in range(4):
+    for c in range(4):  # M = L^-1 S L^-T = L^-1 Y^T (S symmetric): column c from row c of Y
         for i in range(4):
             acc = Y[c, i]
             for k in range(i):
                 acc -= L[i, k] * M[k, c]
             M[i, c] = acc / L[i, i]
+    fro = 0.0
     for i in range(4):
+        fro += M[i, i] * M[i, i]
         for j in range(i + 1, 4):
             a = 0.5 * (M[i, j] + M[j, i])
             M[i, j] = a
             M[j, i] = a
-    mu = np.empty(4)
-    U = np.empty((4, 4))
-    eigh4_into(M, mu, U, True)
-    F = np.empty((4, 4))  # L U (L lower triangular)
-    for i in range(4):
+            fro += 2.0 * a * a
+    return np.sqrt(fro)
+
+
+@njit
+def _geodesic_eig_ws(L: np.ndarray, M: np.ndarray, F: np.ndarray, mu: np.ndarray, work: np.ndarray) -> None:
+    """Eigen-factors of the geodesic of :func:`_geodesic_prep_ws`: with ``M = U diag(mu) U^T``
+    (:func:`coopmanip_env.so3.eigh4_inplace`, M destroyed), ``J(s) = F diag(exp(s mu)) F^T``,
+    ``F = L U``; mu are the eigenvalues of ``J^-1/2 S J^-1/2``. work: 24 entries."""
+    U = _m4(work, 0)
+    eigh4_inplace(M, mu, U, work[16:24], True)
+    for i in range(4):  # F = L U (L lower triangular)
         for j in range(4):
             acc = 0.0
             for k in range(i + 1):
                 acc += L[i, k] * U[k, j]
             F[i, j] = acc
+
+
+@njit
+def _geodesic_factors_ws(theta: np.ndarray, theta_dot: np.ndarray, F: np.ndarray, mu: np.ndarray, work: np.ndarray) -> None:
+    """(F (4, 4), mu (4,)) with ``J(s) = F diag(exp(s mu)) F^T`` along the geodesic through
+    J(theta) with tangent J(theta_dot) (:func:`_geodesic_prep_ws` then
+    :func:`_geodesic_eig_ws`). work: :data:`GEODESIC_FACTORS_WORK`."""
+    L, M = _m4(work, 0), _m4(work, 16)
+    _geodesic_prep_ws(theta, theta_dot, L, M, work[32:])
+    _geodesic_eig_ws(L, M, F, mu, work[32:])
+
+
+@njit
+def _geodesic_factors(theta: np.ndarray, theta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(F (4, 4), mu (4,)) of :func:`_geodesic_factors_ws` (allocating form, for tests and profiling)."""
+    F = np.empty((4, 4))
+    mu = np.empty(4)
+    _geodesic_factors_ws(theta, theta_dot, F, mu, np.empty(GEODESIC_FACTORS_WORK))
     return F, mu
 
 
 @njit
-def _geodesic_eval(F: np.ndarray, mu: np.ndarray, s: float, max_log_step: float) -> np.ndarray:
-    """theta of ``F diag(exp(s' mu)) F^T``, s' = s shortened so that ``s' max|mu| <= max_log_step``."""
-    mmax = np.max(np.abs(mu))
+def _geodesic_eval_ws(F: np.ndarray, mu: np.ndarray, s: float, max_log_step: float, out: np.ndarray, work: np.ndarray) -> None:
+    """``out (10,) <-`` theta of ``F diag(exp(s' mu)) F^T``, s' = s shortened so that
+    ``s' max|mu| <= max_log_step``; work: :data:`GEODESIC_EVAL_WORK`."""
+    mmax = abs(mu[0])  # max |mu|, NaN if any is NaN (as np.max)
+    for k in range(1, 4):
+        a = abs(mu[k])
+        if a > mmax or a != a:
+            mmax = a
+            if a != a:
+                break
     if abs(s) * mmax > max_log_step:
         s = np.copysign(max_log_step / mmax, s)
-    e = np.exp(0.5 * s * mu)  # G = F diag(e): column j scaled by exp(s mu_j / 2)
-    J = np.empty((4, 4))
+    J = _m4(work, 0)
+    e = work[16:20]
+    hs = 0.5 * s
+    for k in range(4):  # G = F diag(e): column k scaled by exp(s mu_k / 2)
+        e[k] = np.exp(hs * mu[k])
     for i in range(4):
         for j in range(4):
             acc = 0.0
             for k in range(4):
                 acc += (F[i, k] * e[k]) * (F[j, k] * e[k])
             J[i, j] = acc
-    return theta_from_pseudo_inertia(J)
+    theta_from_pseudo_inertia_into(J, out)
+
+
+@njit
+def _geodesic_eval(F: np.ndarray, mu: np.ndarray, s: float, max_log_step: float) -> np.ndarray:
+    """theta (10,) of :func:`_geodesic_eval_ws` (allocating form, for tests and profiling)."""
+    out = np.empty(10)
+    _geodesic_eval_ws(F, mu, s, max_log_step, out, np.empty(GEODESIC_EVAL_WORK))
+    return out
+
+
+#: Largest ``|s| ||M||_F`` for which :func:`_geodesic_series_ws` evaluates the geodesic point
+#: (then ``|s| max|mu| <= 1/2``, far from :data:`MAX_LOG_STEP`); longer steps use the
+#: eigendecomposition.
+SERIES_MAX_NORM = 0.5
+#: Truncation tolerance of the series (relative to ``||expm(s M)|| >= e^-1/2``, below the
+#: float64 rounding unit 2^-53 including the tail's geometric factor).
+_SERIES_TOL = 2.0**-58
+
+
+@njit
+def _geodesic_series_ws(theta: np.ndarray, L: np.ndarray, M: np.ndarray, s: float, norm_m: float, out: np.ndarray,
+                        work: np.ndarray) -> None:
+    """``out (10,) <-`` theta of ``J(s) = L expm(s M) L^T`` for ``|s| ||M||_F <= SERIES_MAX_NORM``
+    (L, M, ``norm_m = ||M||_F`` from :func:`_geodesic_prep_ws`; out may alias theta).
+
+    ``expm(A) - I = A (I + A/2 (I + A/3 (... (I + A/K))))`` (Horner form of the Taylor series),
+    A = s M, with the smallest degree K whose remainder bound ``a^(K+1)/(K+1)!`` (a = |s| ||M||_F
+    >= ||A||_2) is below 2^-58: the series is exact to rounding (K = 5 for a = 1e-3, at most 15).
+    Then ``theta(s) = theta + theta_of(L (expm(A) - I) L^T)`` (``theta_of`` is linear), so a short
+    step is accurate relative to its own size. Same curve and, to rounding, same point as the
+    eigen-factor form :func:`_geodesic_eval_ws`, at a fraction of the cost (no iterative
+    eigensolver). work: 48 entries.
+    """
+    a = abs(s) * norm_m
+    K = 1
+    term = a
+    while K < 30:
+        term = term * a / (K + 1)  # a^(K+1) / (K+1)!
+        if term <= _SERIES_TOL:
+            break
+        K += 1
+    P, Q, T = _m4(work, 0), _m4(work, 16), _m4(work, 32)
+    # P <- I + A/K, then P <- I + (A P)/k for k = K-1 .. 2, then Q = A P = expm(A) - I
+    for i in range(4):
+        for j in range(4):
+            P[i, j] = (s * M[i, j]) / K + (1.0 if i == j else 0.0)
+    for k in range(K - 1, 0, -1):
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for l in range(4):
+                    acc += M[i, l] * P[l, j]
+                Q[i, j] = (s * acc) / k
+        if k == 1:
+            break
+        for i in range(4):
+            for j in range(4):
+                P[i, j] = Q[i, j] + (1.0 if i == j else 0.0)
+    if K == 1:
+        for i in range(4):
+            for j in range(4):
+                Q[i, j] = s * M[i, j]
+    # T = L Q (L lower triangular), then P = T L^T = L (expm(A) - I) L^T
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(i + 1):
+                acc += L[i, k] * Q[k, j]
+            T[i, j] = acc
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(j + 1):
+                acc += T[i, k] * L[j, k]
+            P[i, j] = acc
+    d = work[32:42]  # T is no longer needed
+    theta_from_pseudo_inertia_into(P, d)
+    for k in range(10):
+        out[k] = theta[k] + d[k]
+
+
+@njit
+def _spd_geodesic_step_ws(theta: np.ndarray, theta_dot: np.ndarray, dt: float, out: np.ndarray, work: np.ndarray) -> None:
+    """``out (10,) <- spd_geodesic_step(theta, theta_dot, dt)`` (out may alias theta);
+    work: :data:`SPD_GEODESIC_STEP_WORK`."""
+    L, M, F = _m4(work, 0), _m4(work, 16), _m4(work, 32)
+    mu = work[48:52]
+    rest = work[52:]
+    norm_m = _geodesic_prep_ws(theta, theta_dot, L, M, rest)
+    if abs(dt) * norm_m <= SERIES_MAX_NORM:
+        _geodesic_series_ws(theta, L, M, dt, norm_m, out, rest)
+    else:
+        _geodesic_eig_ws(L, M, F, mu, rest)
+        _geodesic_eval_ws(F, mu, dt, MAX_LOG_STEP, out, rest)
 
 
 @njit
@@ -271,11 +459,14 @@ def spd_geodesic_step(theta: np.ndarray, theta_dot: np.ndarray, dt: float) -> np
     :data:`MAX_LOG_STEP` the step is taken along the same geodesic but shortened to that length
     (keeps exp finite and the eigenvalues of ``J^-1/2 J_next J^-1/2`` within ``e^+-MAX_LOG_STEP``);
     for any sensible dt this is inactive and the step is exact.
+    Evaluation: the Taylor series of ``expm`` (exact to rounding) when
+    ``|dt| ||J^-1/2 S J^-1/2||_F <= SERIES_MAX_NORM``, else the eigendecomposition.
     """
     if theta.shape[0] != 10 or theta_dot.shape[0] != 10:
         raise ValueError("spd_geodesic_step: theta and theta_dot must have shape (10,)")
-    F, mu = _geodesic_factors(theta, theta_dot)
-    return _geodesic_eval(F, mu, dt, MAX_LOG_STEP)
+    out = np.empty(10)
+    _spd_geodesic_step_ws(theta, theta_dot, dt, out, np.empty(SPD_GEODESIC_STEP_WORK))
+    return out
 
 
 # ----------------------------------------------------------------------------------------
@@ -321,6 +512,22 @@ def _check_box(n: int, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> None:
         raise ValueError("projection: lo, hi, eps must have the shape of q")
 
 
+@njit_inline
+def project_diag1(q: float, tau: float, lo: float, hi: float, eps: float) -> float:
+    """:func:`project_box_diag` of one coordinate (scalars)."""
+    if q > hi and tau > 0.0:
+        return tau * (1.0 - min(1.0, (q - hi) / eps))
+    if q < lo and tau < 0.0:
+        return tau * (1.0 - min(1.0, (lo - q) / eps))
+    return tau
+
+
+@njit_inline
+def box_step1(q: float, qdot: float, dt: float, lo: float, hi: float, eps: float) -> float:
+    """:func:`box_step_diag` of one coordinate (scalars)."""
+    return min(max(q + dt * qdot, lo - eps), hi + eps)
+
+
 @njit
 def project_box_diag(
     q: np.ndarray, tau: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray
@@ -333,13 +540,50 @@ def project_box_diag(
     """
     n = q.shape[0]
     _check_box(n, lo, hi, eps)
-    out = tau.copy()
+    out = np.empty(n)
     for k in range(n):
-        if q[k] > hi[k] and tau[k] > 0.0:
-            out[k] = tau[k] * (1.0 - min(1.0, (q[k] - hi[k]) / eps[k]))
-        elif q[k] < lo[k] and tau[k] < 0.0:
-            out[k] = tau[k] * (1.0 - min(1.0, (lo[k] - q[k]) / eps[k]))
+        out[k] = project_diag1(q[k], tau[k], lo[k], hi[k], eps[k])
     return out
+
+
+@njit
+def _project_theta_ws(
+    theta: np.ndarray, tau_nat: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray, v: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """``v (10,) <- project_theta(theta, tau_nat, lo, hi, eps)`` (v may alias tau_nat, not theta);
+    work: :data:`PROJECT_THETA_WORK`."""
+    for k in range(10):
+        v[k] = tau_nat[k]
+    J, B, JB, JBJ = _m4(work, 0), _m4(work, 16), _m4(work, 32), _m4(work, 48)
+    w = work[64:74]
+    e = work[74:84]
+    have_J = False
+    for k in range(10):
+        if theta[k] > hi[k] and v[k] > 0.0:
+            ck = min(1.0, (theta[k] - hi[k]) / eps[k])
+        elif theta[k] < lo[k] and v[k] < 0.0:
+            ck = min(1.0, (lo[k] - theta[k]) / eps[k])
+        else:
+            continue
+        if not have_J:
+            pseudo_inertia_into(theta, J)
+            for j in range(10):
+                e[j] = 0.0
+            have_J = True
+        # w = g^-1 e_k from J(w) = J B(e_k) J
+        e[k] = 1.0
+        B_matrix_into(e, B)
+        e[k] = 0.0
+        mm_into(J, B, JB)
+        mm_into(JB, J, JBJ)
+        theta_from_pseudo_inertia_into(JBJ, w)
+        vk = v[k]
+        f = ck * vk / w[k]
+        for j in range(10):
+            v[j] -= f * w[j]
+        # the formula gives exactly (1 - ck) v_k; set it so round-off cannot leave outward motion
+        v[k] = (1.0 - ck) * vk
 
 
 @njit
@@ -359,27 +603,8 @@ def project_theta(
     if theta.shape[0] != 10 or tau_nat.shape[0] != 10:
         raise ValueError("project_theta: theta and tau_nat must have shape (10,)")
     _check_box(10, lo, hi, eps)
-    v = tau_nat.copy()
-    J = np.empty((0, 0))
-    have_J = False
-    e = np.zeros(10)
-    for k in range(10):
-        if theta[k] > hi[k] and v[k] > 0.0:
-            ck = min(1.0, (theta[k] - hi[k]) / eps[k])
-        elif theta[k] < lo[k] and v[k] < 0.0:
-            ck = min(1.0, (lo[k] - theta[k]) / eps[k])
-        else:
-            continue
-        if not have_J:
-            J = pseudo_inertia(theta)
-            have_J = True
-        e[k] = 1.0
-        w = theta_from_pseudo_inertia(_jbj(J, B_matrix(e)))
-        e[k] = 0.0
-        vk = v[k]
-        v -= (ck * vk / w[k]) * w
-        # the formula gives exactly (1 - ck) v_k; set it so round-off cannot leave outward motion
-        v[k] = (1.0 - ck) * vk
+    v = np.empty(10)
+    _project_theta_ws(theta, tau_nat, lo, hi, eps, v, np.empty(PROJECT_THETA_WORK))
     return v
 
 
@@ -395,25 +620,70 @@ def box_step_diag(
     _check_box(n, lo, hi, eps)
     out = np.empty(n)
     for k in range(n):
-        x = q[k] + dt * qdot[k]
-        out[k] = min(max(x, lo[k] - eps[k]), hi[k] + eps[k])
+        out[k] = box_step1(q[k], qdot[k], dt, lo[k], hi[k], eps[k])
     return out
 
 
 @njit
 def _box_violation(theta: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> float:
     """max_k of the distance outside ``[lo_k - eps_k, hi_k + eps_k]`` in units of eps_k (0 inside)."""
+    inside = True  # the usual case, exactly 0 without the divisions
+    for k in range(theta.shape[0]):
+        if not (lo[k] - eps[k] <= theta[k] <= hi[k] + eps[k]):
+            inside = False
+            break
+    if inside:
+        return 0.0
     v = 0.0
     for k in range(theta.shape[0]):
         v = max(v, (theta[k] - hi[k] - eps[k]) / eps[k], (lo[k] - eps[k] - theta[k]) / eps[k])
     return v
 
 
+@njit_inline
+def _pd4(a00: float, a01: float, a02: float, a03: float, a11: float, a12: float, a13: float,
+         a22: float, a23: float, a33: float) -> bool:
+    """True iff the symmetric 4x4 matrix (upper triangle given) is positive definite: every
+    pivot of its LDL^T factorisation (Cholesky without square roots) is > 0 (False for NaN)."""
+    d0 = a00
+    if not d0 > 0.0:
+        return False
+    l10, l20, l30 = a01 / d0, a02 / d0, a03 / d0
+    d1 = a11 - l10 * a01
+    if not d1 > 0.0:
+        return False
+    b12 = a12 - l10 * a02
+    b13 = a13 - l10 * a03
+    l21, l31 = b12 / d1, b13 / d1
+    d2 = a22 - l20 * a02 - l21 * b12
+    if not d2 > 0.0:
+        return False
+    b23 = a23 - l20 * a03 - l21 * b13
+    l32 = b23 / d2
+    d3 = a33 - l30 * a03 - l31 * b13 - l32 * b23
+    return d3 > 0.0
+
+
 @njit
 def _well_conditioned(theta: np.ndarray, min_rel_eig: float) -> bool:
-    """True iff ``lambda_min(J(theta)) > min_rel_eig * lambda_max(J(theta))``."""
-    w = eigvalsh4(pseudo_inertia(theta))
-    return w[0] > min_rel_eig * w[3]
+    """J(theta) numerically positive definite: True iff ``tr J > 0`` and
+    ``J - min_rel_eig tr(J) I4`` is positive definite (LDL^T pivots > 0), i.e.
+    ``lambda_min(J) > min_rel_eig * tr(J)``.
+
+    Since ``lambda_max <= tr J <= 4 lambda_max`` for J positive semi-definite, this implies
+    ``lambda_min > min_rel_eig * lambda_max`` and is implied by
+    ``lambda_min > 4 min_rel_eig * lambda_max``: the eigenvalue-ratio test up to a factor <= 4 in
+    the threshold, at the cost of one 4x4 factorisation instead of an eigenvalue solve.
+    False for non-finite theta.
+    """
+    # J(theta) entries (pseudo_inertia): Sigma = 0.5 tr(I) I3 - I, h, m
+    half = 0.5 * (theta[4] + theta[5] + theta[6])
+    j00, j11, j22, j33 = -theta[4] + half, -theta[5] + half, -theta[6] + half, theta[0]
+    tr = j00 + j11 + j22 + j33
+    if not tr > 0.0:
+        return False
+    c = min_rel_eig * tr
+    return _pd4(j00 - c, -theta[7], -theta[9], theta[1], j11 - c, -theta[8], theta[2], j22 - c, theta[3], j33 - c)
 
 
 @njit
@@ -477,21 +747,63 @@ def _face_correction(
 
 
 @njit
-def _guarded_candidate(
-    F: np.ndarray, mu: np.ndarray, s: float, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray,
-    viol0: float,
-) -> tuple[np.ndarray, bool]:
-    """Geodesic point at step length s, face-corrected if it overshoots by at most one layer
-    width (only when the start is inside the enlarged box); (theta (10,), accepted)."""
-    cand = _geodesic_eval(F, mu, s, MAX_LOG_STEP)
+def _accept_candidate(cand: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray, viol0: float) -> bool:
+    """Checks of a geodesic point cand (10,) (corrected in place): face-corrected if it
+    overshoots by at most one layer width (only when the start is inside the enlarged box,
+    viol0 = 0); accepted iff no further outside than the start and J well conditioned."""
     viol = _box_violation(cand, lo, hi, eps)
     if viol > viol0 and viol0 == 0.0 and viol <= 1.0 and _well_conditioned(cand, MIN_REL_EIG):
-        cand, ok = _face_correction(cand, lo, hi, eps)
+        # rare (a constraint held at the outer edge of the layer): the allocating form is fine here
+        corrected, ok = _face_correction(cand, lo, hi, eps)
         if not ok:
-            return cand, False
+            return False
+        for k in range(10):
+            cand[k] = corrected[k]
         viol = _box_violation(cand, lo, hi, eps)
-    ok = viol <= viol0 and _well_conditioned(cand, MIN_REL_EIG)
-    return cand, ok
+    return viol <= viol0 and _well_conditioned(cand, MIN_REL_EIG)
+
+
+@njit
+def _theta_step_ws(
+    theta: np.ndarray, theta_dot: np.ndarray, dt: float, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray,
+    out: np.ndarray, work: np.ndarray,
+) -> None:
+    """``out (10,) <- theta_step(theta, theta_dot, dt, lo, hi, eps)``; out may alias theta (theta
+    is not read after out is first written). work: :data:`THETA_STEP_WORK`."""
+    L, M, F = _m4(work, 0), _m4(work, 16), _m4(work, 32)
+    mu = work[48:52]
+    cand = work[52:62]
+    rest = work[62:]
+    norm_m = _geodesic_prep_ws(theta, theta_dot, L, M, rest)
+    viol0 = _box_violation(theta, lo, hi, eps)
+    # the full step: by the series when it is short (every ordinary step), else by eigen-factors
+    have_eig = False
+    if abs(dt) * norm_m <= SERIES_MAX_NORM:
+        _geodesic_series_ws(theta, L, M, dt, norm_m, cand, rest)
+    else:
+        _geodesic_eig_ws(L, M, F, mu, rest)
+        have_eig = True
+        _geodesic_eval_ws(F, mu, dt, MAX_LOG_STEP, cand, rest)
+    if _accept_candidate(cand, lo, hi, eps, viol0):
+        for k in range(10):
+            out[k] = cand[k]
+        return
+    # bisection on the step length along the same geodesic (eigen-factors, computed once)
+    if not have_eig:
+        _geodesic_eig_ws(L, M, F, mu, rest)
+    for k in range(10):  # the best accepted point so far: theta itself (s = 0)
+        out[k] = theta[k]
+    s_lo = 0.0
+    s_hi = dt
+    for _ in range(N_BISECT):
+        s = 0.5 * (s_lo + s_hi)
+        _geodesic_eval_ws(F, mu, s, MAX_LOG_STEP, cand, rest)
+        if _accept_candidate(cand, lo, hi, eps, viol0):
+            s_lo = s
+            for k in range(10):
+                out[k] = cand[k]
+        else:
+            s_hi = s
 
 
 @njit
@@ -518,32 +830,21 @@ def theta_step(
        keep the longest accepted s (each candidate with step 2 applied); s = 0, i.e. theta
        unchanged, if none is accepted.
 
-    A candidate is accepted only if it lies in the enlarged box and
-    ``lambda_min(J) > MIN_REL_EIG * lambda_max(J)`` there, so the result is always inside the
-    enlarged box with J positive definite, for any dt. No clipping is ever applied to theta.
+    A candidate is accepted only if it lies in the enlarged box and J is numerically positive
+    definite there (``_well_conditioned``: ``lambda_min(J) > MIN_REL_EIG * tr(J)``), so the
+    result is always inside the enlarged box with J positive definite, for any dt. No clipping
+    is ever applied to theta.
     If ``theta`` itself is outside the enlarged box (e.g. an initial estimate), "inside" is
     replaced by "no further outside than theta" (in units of eps) and step 2 is skipped.
+    The full step is evaluated as in :func:`spd_geodesic_step` (series when short); the
+    bisection's points by the eigen-factors of the same geodesic.
     """
     if theta.shape[0] != 10 or theta_dot.shape[0] != 10:
         raise ValueError("theta_step: theta and theta_dot must have shape (10,)")
     _check_box(10, lo, hi, eps)
-    F, mu = _geodesic_factors(theta, theta_dot)
-    viol0 = _box_violation(theta, lo, hi, eps)
-    cand, ok = _guarded_candidate(F, mu, dt, lo, hi, eps, viol0)
-    if ok:
-        return cand
-    best = theta.copy()
-    s_lo = 0.0
-    s_hi = dt
-    for _ in range(N_BISECT):
-        s = 0.5 * (s_lo + s_hi)
-        cand, ok = _guarded_candidate(F, mu, s, lo, hi, eps, viol0)
-        if ok:
-            s_lo = s
-            best = cand
-        else:
-            s_hi = s
-    return best
+    out = np.empty(10)
+    _theta_step_ws(theta, theta_dot, dt, lo, hi, eps, out, np.empty(THETA_STEP_WORK))
+    return out
 
 
 # ----------------------------------------------------------------------------------------

@@ -63,7 +63,8 @@ Divergence (no silent NaN)
 --------------------------
 Every update is checked before it is accepted: the rates and the new estimates must be finite;
 (without projection) no single step may be longer than ``divergence_factor`` box widths;
-``J(theta^_i)`` must stay numerically positive definite (``lambda_min > MIN_REL_EIG lambda_max``)
+``J(theta^_i)`` must stay numerically positive definite (``lambda_min > MIN_REL_EIG tr J``, the
+test of :mod:`controllers.adaptation`, within a factor 4 of ``lambda_min > MIN_REL_EIG lambda_max``)
 and every estimate must stay within ``divergence_factor`` box widths of its box (an estimate
 further out is "absurd": e.g. with the default prior and factor 100, a mass share above
 ~9600 kg). A rejected update leaves the estimates at their last accepted values,
@@ -76,8 +77,9 @@ Dead band (option, default off): adaptation is frozen while ``|s| < dead_band`` 
 of the 6-vector, m/s and rad/s mixed, as in the authors' code).
 
 The compiled kernels :func:`direct_update` and :func:`direct_command` are the whole law of one
-agent, pure functions over arrays (callable from other compiled code); the classes only hold
-the arrays. :mod:`controllers.nominal` runs the same kernels with adaptation switched off.
+agent, pure functions over arrays (callable from other compiled code); :func:`direct_team_step`
+runs them for the whole team in one call (the controller's step and the runner's loop); the
+classes only hold the arrays. :mod:`controllers.nominal` runs the same kernels with adaptation switched off.
 """
 
 from __future__ import annotations
@@ -89,23 +91,29 @@ import numpy as np
 
 from controllers.adaptation import (
     MIN_REL_EIG,
-    box_step_diag,
-    natural_velocity,
-    project_box_diag,
-    project_theta,
-    spd_geodesic_step,
-    theta_step,
+    NATURAL_VELOCITY_WORK,
+    PROJECT_THETA_WORK,
+    SPD_GEODESIC_STEP_WORK,
+    THETA_STEP_WORK,
+    _natural_velocity_ws,
+    _project_theta_ws,
+    _spd_geodesic_step_ws,
+    _theta_step_ws,
+    _well_conditioned,
+    box_step1,
+    project_diag1,
 )
 from controllers.base import Prior, ScriptedPolicy
-from controllers.signals import command_signals, unpack_observation
+from controllers.signals import command_signals_tuple, measured_pose_views, stack_observations_into
 from coopmanip_env._jit import njit
-from coopmanip_env.actuation import Y_r
-from coopmanip_env.dynamics import pseudo_inertia, regressor
-from coopmanip_env.so3 import eigvalsh4, mtv, mv
+from coopmanip_env.actuation import Y_r_T_into
+from coopmanip_env.dynamics import regressor_into
+from coopmanip_env.observation import OBS_DIM
+from coopmanip_env.so3 import mtv_into
 
 __all__ = [
     "DIVERGENCE_REASONS", "GAINS_DIM", "STATE_DIM", "DirectAdaptiveController", "DirectAgent", "DirectGains",
-    "direct_command", "direct_rates", "direct_update", "direct_wrench",
+    "direct_command", "direct_rates", "direct_team_step", "direct_update", "direct_wrench",
 ]
 
 # ---- layout of an agent's state vector s (13,) -------------------------------------------
@@ -117,6 +125,7 @@ STATE_DIM = 13
 G_ALPHA, G_KP, G_KS, G_GAMMA = 0, 1, 2, 3
 G_KD = slice(4, 10)
 G_GR = slice(10, 13)
+G_KD0, G_GR0 = G_KD.start, G_GR.start
 G_DEAD, G_PROJ, G_ADAPT, G_DIVF = 13, 14, 15, 16
 GAINS_DIM = 17
 
@@ -230,31 +239,83 @@ class DirectGains:
 # ---------------------------------------------------------------------------------------------
 # The law of one agent (compiled)
 # ---------------------------------------------------------------------------------------------
+# Scratch sizes (float64 entries) of the allocation-free kernels ``_*_ws(..., work)``; the
+# public kernels allocate one buffer per call, the team step one for the whole team.
+_WRENCH = 84  # F (6), sv (6), Y (60), xdot_r (6), xddot_r (6)
+_RATES_SCRATCH = _WRENCH + 10  # + c (10), then the natural velocity's scratch
+_UPD_SCRATCH = _RATES_SCRATCH + NATURAL_VELOCITY_WORK  # theta_dot etc. live below this offset
+UPDATE_WORK = _UPD_SCRATCH + 10 + 3 + 10 + 10 + 3 + 10 + 3 + max(PROJECT_THETA_WORK, THETA_STEP_WORK, SPD_GEODESIC_STEP_WORK)
+COMMAND_WORK = _WRENCH
+#: scratch of :func:`direct_team_step`
+TEAM_WORK = max(UPDATE_WORK, COMMAND_WORK)
+
+
+@njit
+def _direct_wrench_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, work: np.ndarray) -> None:
+    """F = Y theta^ - K_D s into work[0:6], the sliding variable s into work[6:12], Y (6, 10)
+    into work[12:72] (xdot_r, xddot_r in work[72:84]); no allocation."""
+    R, v, w = measured_pose_views(obs)
+    cs = command_signals_tuple(obs, g[G_KP], g[G_KS])  # xdot, xdot_r, xddot_r, p~, sigma~
+    F = work[0:6]
+    sv = work[6:12]
+    Y = work[12:72].reshape((6, 10))
+    xdot_r = work[72:78]
+    xddot_r = work[78:84]
+    for k in range(6):
+        xdot_r[k] = cs[6 + k]
+        xddot_r[k] = cs[12 + k]
+        sv[k] = cs[k] - cs[6 + k]
+    regressor_into(R, v, w, xddot_r, xdot_r, Y)
+    for i in range(6):
+        acc = 0.0
+        for l in range(10):
+            acc += Y[i, l] * s[l]  # s[0:10] = theta^
+        F[i] = acc - g[G_KD0 + i] * sv[i]
+
+
+@njit
+def _check_agent(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> None:
+    if s.shape[0] != STATE_DIM or obs.shape[0] != OBS_DIM or g.shape[0] != GAINS_DIM:
+        raise ValueError("direct controller: need s (13,), obs (OBS_DIM,) and packed gains (17,)")
+
+
 @njit
 def direct_wrench(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> tuple:
     """The wanted wrench at P and its ingredients for agent state s (13,) at observation obs.
 
     Returns (F (6,) = Y theta^ - K_D s, sliding variable s (6,), Y (6, 10), R (3, 3)).
     """
-    p, R, v, w, _pr, _Rr, _vr, _wr, _ar, _alr, _u = unpack_observation(obs)
-    xdot, xdot_r, xddot_r, _pe, _se = command_signals(obs, g[G_KP], g[G_KS])
-    sv = xdot - xdot_r
-    Y = regressor(R, v, w, xddot_r, xdot_r)
-    F = mv(Y, s[THETA]) - g[G_KD] * sv
-    return F, sv, Y, R
+    _check_agent(s, obs, g)
+    work = np.empty(_WRENCH)
+    _direct_wrench_ws(s, obs, g, work)
+    return work[0:6], work[6:12], work[12:72].reshape((6, 10)), measured_pose_views(obs)[0]
+
+
+@njit
+def _direct_command_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
+    """``out (6,) <- direct_command(s, obs, g)`` (no allocation); work: :data:`COMMAND_WORK`."""
+    _direct_wrench_ws(s, obs, g, work)
+    R = measured_pose_views(obs)[0]
+    F = work[0:6]
+    # arm = R r^ (in the order of mv)
+    a0 = 0.0 + R[0, 0] * s[10] + R[0, 1] * s[11] + R[0, 2] * s[12]
+    a1 = 0.0 + R[1, 0] * s[10] + R[1, 1] * s[11] + R[1, 2] * s[12]
+    a2 = 0.0 + R[2, 0] * s[10] + R[2, 1] * s[11] + R[2, 2] * s[12]
+    for k in range(6):
+        out[k] = F[k]
+    # torque of H(R, -r) F: t - (R r) x f
+    out[3] -= a1 * F[2] - a2 * F[1]
+    out[4] -= a2 * F[0] - a0 * F[2]
+    out[5] -= a0 * F[1] - a1 * F[0]
 
 
 @njit
 def direct_command(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> np.ndarray:
     """Commanded wrench u_i_cmd (6,) = H(R, -r^_i) F_i at the grasp point (inertial coordinates)."""
-    F, _sv, _Y, R = direct_wrench(s, obs, g)
-    arm = mv(R, s[R_HAT])
-    u = F.copy()
-    # torque of H(R, -r) F: t - (R r) x f
-    u[3] -= arm[1] * F[2] - arm[2] * F[1]
-    u[4] -= arm[2] * F[0] - arm[0] * F[2]
-    u[5] -= arm[0] * F[1] - arm[1] * F[0]
-    return u
+    _check_agent(s, obs, g)
+    out = np.empty(6)
+    _direct_command_ws(s, obs, g, out, np.empty(COMMAND_WORK))
+    return out
 
 
 @njit
@@ -263,13 +324,6 @@ def _all_finite(x: np.ndarray) -> bool:
         if not np.isfinite(x[k]):
             return False
     return True
-
-
-@njit
-def _j_well_conditioned(theta: np.ndarray) -> bool:
-    """J(theta) numerically positive definite: lambda_min > MIN_REL_EIG * lambda_max."""
-    wj = eigvalsh4(pseudo_inertia(theta))
-    return wj[0] > MIN_REL_EIG * wj[3]
 
 
 @njit
@@ -292,13 +346,97 @@ def _step_ratio(rate: np.ndarray, dt: float, lo: np.ndarray, hi: np.ndarray, f: 
 
 
 @njit
+def _direct_rates_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, th_dot: np.ndarray, r_dot: np.ndarray, work: np.ndarray) -> float:
+    """:func:`direct_rates` into th_dot (10,), r_dot (3,); returns |s|. Uses work[0:_UPD_SCRATCH]."""
+    _direct_wrench_ws(s, obs, g, work)
+    R = measured_pose_views(obs)[0]
+    F = work[0:6]
+    sv = work[6:12]
+    Y = work[12:72].reshape((6, 10))
+    c = work[_WRENCH : _WRENCH + 10]
+    mtv_into(Y, sv, c)
+    for k in range(10):
+        c[k] = -c[k]
+    _natural_velocity_ws(s[THETA], c, g[G_GAMMA], th_dot, work[_RATES_SCRATCH:])
+    Y_r_T_into(R, F, sv, r_dot)
+    for k in range(3):
+        r_dot[k] = g[G_GR0 + k] * r_dot[k]
+    acc = 0.0
+    for k in range(6):
+        acc += sv[k] * sv[k]
+    return np.sqrt(acc)
+
+
+@njit
 def direct_rates(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> tuple:
     """Unprojected adaptation rates at (s, obs): (theta^_dot (10,) = -gamma g^-1 Y^T s,
     r^_dot (3,) = Gamma_r Y_r(R, F)^T s, |s|)."""
-    F, sv, Y, R = direct_wrench(s, obs, g)
-    th_dot = natural_velocity(s[THETA], -mtv(Y, sv), g[G_GAMMA])
-    r_dot = g[G_GR] * mtv(Y_r(R, F), sv)
-    return th_dot, r_dot, np.sqrt(np.sum(sv * sv))
+    _check_agent(s, obs, g)
+    th_dot = np.empty(10)
+    r_dot = np.empty(3)
+    s_norm = _direct_rates_ws(s, obs, g, th_dot, r_dot, np.empty(_UPD_SCRATCH))
+    return th_dot, r_dot, s_norm
+
+
+@njit
+def _direct_update_ws(
+    s: np.ndarray, obs_prev: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray, dt: float,
+    work: np.ndarray,
+) -> int:
+    """:func:`direct_update` without allocation (shapes not checked); work: :data:`UPDATE_WORK`."""
+    if g[G_ADAPT] == 0.0:
+        return 0
+    o = _UPD_SCRATCH
+    th_dot, r_dot = work[o : o + 10], work[o + 10 : o + 13]
+    theta, r = work[o + 13 : o + 23], work[o + 23 : o + 26]
+    th_new, r_new = work[o + 26 : o + 36], work[o + 36 : o + 39]
+    scratch = work[o + 39 :]
+    s_norm = _direct_rates_ws(s, obs_prev, g, th_dot, r_dot, work)
+    if s_norm < g[G_DEAD]:
+        return 0
+    if not (_all_finite(th_dot) and _all_finite(r_dot)):
+        return 1
+    for k in range(10):
+        theta[k] = s[k]
+    for k in range(3):
+        r[k] = s[10 + k]
+    tlo, thi, teps = lo[0:10], hi[0:10], eps[0:10]
+    rlo, rhi, reps = lo[10:13], hi[10:13], eps[10:13]
+    f = g[G_DIVF]
+    if g[G_PROJ] != 0.0:
+        # the box bounds the estimate whatever the rate; only shorten absurd rates (a step of more
+        # than divergence_factor box widths) so the geodesic's linear algebra cannot overflow.
+        # Positive scaling commutes with the projection, and it is inactive for any sane rate.
+        scale = _step_ratio(th_dot, dt, tlo, thi, f)
+        if scale > 1.0:
+            for k in range(10):
+                th_dot[k] = th_dot[k] / scale
+        _project_theta_ws(theta, th_dot, tlo, thi, teps, th_dot, scratch)
+        _theta_step_ws(theta, th_dot, dt, tlo, thi, teps, th_new, scratch)
+        for k in range(3):
+            r_new[k] = box_step1(r[k], project_diag1(r[k], r_dot[k], rlo[k], rhi[k], reps[k]), dt, rlo[k], rhi[k], reps[k])
+    else:
+        # unprojected: a single step longer than the divergence bounds is itself a divergence
+        # (refused before any linear algebra, which it could overflow)
+        if _step_ratio(th_dot, dt, tlo, thi, f) > 1.0 or _step_ratio(r_dot, dt, rlo, rhi, f) > 1.0:
+            return 1
+        if not _well_conditioned(theta, MIN_REL_EIG):
+            return 2
+        _spd_geodesic_step_ws(theta, th_dot, dt, th_new, scratch)
+        for k in range(3):
+            r_new[k] = r[k] + dt * r_dot[k]
+    # theta_step only accepts well-conditioned candidates; the unprojected step must be checked
+    if not _all_finite(th_new) or (g[G_PROJ] == 0.0 and not _well_conditioned(th_new, MIN_REL_EIG)):
+        return 3
+    if not _within(th_new, tlo, thi, f):
+        return 4
+    if not (_all_finite(r_new) and _within(r_new, rlo, rhi, f)):
+        return 5
+    for k in range(10):
+        s[k] = th_new[k]
+    for k in range(3):
+        s[10 + k] = r_new[k]
+    return 0
 
 
 @njit
@@ -314,46 +452,45 @@ def direct_update(
     Returns 0 if the update was accepted (or adaptation is off / inside the dead band), else a
     code of :data:`DIVERGENCE_REASONS`; s is then left unchanged.
     """
-    if g[G_ADAPT] == 0.0:
-        return 0
-    th_dot, r_dot, s_norm = direct_rates(s, obs_prev, g)
-    if s_norm < g[G_DEAD]:
-        return 0
-    if not (_all_finite(th_dot) and _all_finite(r_dot)):
-        return 1
-    theta = s[THETA].copy()
-    r = s[R_HAT].copy()
-    tlo, thi, teps = lo[0:10], hi[0:10], eps[0:10]
-    rlo, rhi, reps = lo[10:13], hi[10:13], eps[10:13]
-    f = g[G_DIVF]
-    if g[G_PROJ] != 0.0:
-        # the box bounds the estimate whatever the rate; only shorten absurd rates (a step of more
-        # than divergence_factor box widths) so the geodesic's linear algebra cannot overflow.
-        # Positive scaling commutes with the projection, and it is inactive for any sane rate.
-        scale = _step_ratio(th_dot, dt, tlo, thi, f)
-        if scale > 1.0:
-            th_dot = th_dot / scale
-        th_new = theta_step(theta, project_theta(theta, th_dot, tlo, thi, teps), dt, tlo, thi, teps)
-        r_new = box_step_diag(r, project_box_diag(r, r_dot, rlo, rhi, reps), dt, rlo, rhi, reps)
-    else:
-        # unprojected: a single step longer than the divergence bounds is itself a divergence
-        # (refused before any linear algebra, which it could overflow)
-        if _step_ratio(th_dot, dt, tlo, thi, f) > 1.0 or _step_ratio(r_dot, dt, rlo, rhi, f) > 1.0:
-            return 1
-        if not _j_well_conditioned(theta):
-            return 2
-        th_new = spd_geodesic_step(theta, th_dot, dt)
-        r_new = r + dt * r_dot
-    # theta_step only accepts well-conditioned candidates; the unprojected step must be checked
-    if not _all_finite(th_new) or (g[G_PROJ] == 0.0 and not _j_well_conditioned(th_new)):
-        return 3
-    if not _within(th_new, tlo, thi, f):
-        return 4
-    if not (_all_finite(r_new) and _within(r_new, rlo, rhi, f)):
-        return 5
-    s[THETA] = th_new
-    s[R_HAT] = r_new
-    return 0
+    _check_agent(s, obs_prev, g)
+    if lo.shape[0] != STATE_DIM or hi.shape[0] != STATE_DIM or eps.shape[0] != STATE_DIM:
+        raise ValueError("direct_update: lo, hi, eps must have shape (13,) ([theta, r])")
+    return _direct_update_ws(s, obs_prev, g, lo, hi, eps, dt, np.empty(UPDATE_WORK))
+
+
+@njit
+def direct_team_step(
+    S: np.ndarray, obs: np.ndarray, obs_prev: np.ndarray, started: bool, step: int, G: np.ndarray, LO: np.ndarray,
+    HI: np.ndarray, EPS: np.ndarray, dt: float, frozen: np.ndarray, u_cmd: np.ndarray, work: np.ndarray,
+) -> int:
+    """One control step of the whole team (every agent's update, then its command) in one
+    compiled call: what :class:`DirectAdaptiveController` does per step; the runner's loop calls
+    it too.
+
+    S (N, 13): states, advanced in place; obs (N, OBS_DIM) at t_k; obs_prev (N, OBS_DIM) at
+    t_{k-1} (read if ``started``, then overwritten by obs); G, LO, HI, EPS: gains and bounds;
+    frozen (N, 2) int: per agent the alarm code (0 = adapting) and the step at which it was
+    raised, set here to (code, ``step``) when an update is rejected (that agent's adaptation is
+    frozen from then on); u_cmd (N, 6): out, the commands; work: :data:`TEAM_WORK` scratch.
+    Returns the number of agents frozen by this step.
+    """
+    n = S.shape[0]
+    if (S.shape[1] != STATE_DIM or obs.shape[0] != n or obs.shape[1] != OBS_DIM or obs_prev.shape[0] != n
+            or obs_prev.shape[1] != OBS_DIM or G.shape[0] != n or G.shape[1] != GAINS_DIM or LO.shape[0] != n
+            or LO.shape[1] != STATE_DIM or HI.shape[0] != n or HI.shape[1] != STATE_DIM or EPS.shape[0] != n
+            or EPS.shape[1] != STATE_DIM or frozen.shape[0] != n or u_cmd.shape[0] != n or work.shape[0] < TEAM_WORK):
+        raise ValueError("direct_team_step: inconsistent shapes")
+    new = 0
+    for i in range(n):
+        if started and frozen[i, 0] == 0:
+            code = _direct_update_ws(S[i], obs_prev[i], G[i], LO[i], HI[i], EPS[i], dt, work)
+            if code != 0:
+                frozen[i, 0] = code
+                frozen[i, 1] = step
+                new += 1
+        _direct_command_ws(S[i], obs[i], G[i], u_cmd[i], work)
+    obs_prev[:, :] = obs
+    return new
 
 
 # ---------------------------------------------------------------------------------------------
@@ -363,9 +500,12 @@ class DirectAgent:
     """One robot's part of the direct controller: its estimates theta^_i and r^_i.
 
     ``adapt=False`` freezes the estimates at their initial values (the nominal controller).
+    ``state``: optional (13,) float64 array to hold ``s`` (the controller passes rows of its team
+    array, shared with its compiled team step).
     """
 
-    def __init__(self, index: int, prior: Prior, gains: DirectGains, dt: float, adapt: bool = True) -> None:
+    def __init__(self, index: int, prior: Prior, gains: DirectGains, dt: float, adapt: bool = True,
+                 state: np.ndarray | None = None) -> None:
         self.index = index
         self.dt = float(dt)
         alpha = float(prior.alpha[index])
@@ -379,12 +519,25 @@ class DirectAgent:
         self.eps = np.concatenate([alpha * prior.theta_eps, np.full(3, gains.r_eps)])
         self._theta0 = alpha * np.asarray(prior.theta, dtype=float)
         self._r0 = r0.copy()
-        self.s = np.zeros(STATE_DIM)
+        if state is None:
+            state = np.zeros(STATE_DIM)
+        elif state.shape != (STATE_DIM,) or state.dtype != np.float64:
+            raise ValueError(f"DirectAgent: state must be a ({STATE_DIM},) float64 array")
+        self._s = state
         self._obs_prev: np.ndarray | None = None
         self.diverged = False
         self.divergence_code = 0
         self.divergence_time: float | None = None
         self.divergence_reason: str | None = None
+
+    @property
+    def s(self) -> np.ndarray:
+        """The whole state (13,) = [theta^_i, r^_i] (a view; assigning copies into it)."""
+        return self._s
+
+    @s.setter
+    def s(self, value: np.ndarray) -> None:
+        self._s[:] = value
 
     @property
     def theta_hat(self) -> np.ndarray:
@@ -397,8 +550,8 @@ class DirectAgent:
         return self.s[R_HAT]
 
     def reset(self, obs: np.ndarray | None = None) -> None:
-        self.s[THETA] = self._theta0
-        self.s[R_HAT] = self._r0
+        self._s[THETA] = self._theta0
+        self._s[R_HAT] = self._r0
         self._obs_prev = None
         self.diverged = False
         self.divergence_code = 0
@@ -411,15 +564,18 @@ class DirectAgent:
         if self._obs_prev is not None and self.adapt and not self.diverged:
             code = direct_update(self.s, self._obs_prev, self.gains, self.lo, self.hi, self.eps, self.dt)
             if code != 0:
-                self.diverged = True
-                self.divergence_code = code
-                self.divergence_time = float(obs[0])
-                self.divergence_reason = (
-                    f"agent {self.index} at t = {self.divergence_time:.3f} s: {DIVERGENCE_REASONS.get(code, 'unknown')}; "
-                    f"adaptation frozen at the last accepted estimate (m^ = {self.s[0]:.4g} kg, r^ = {np.round(self.s[R_HAT], 4).tolist()} m)"
-                )
+                self._record_divergence(code, float(obs[0]))
         self._obs_prev = np.array(obs, dtype=np.float64)
         return code
+
+    def _record_divergence(self, code: int, t: float) -> None:
+        self.diverged = True
+        self.divergence_code = code
+        self.divergence_time = t
+        self.divergence_reason = (
+            f"agent {self.index} at t = {self.divergence_time:.3f} s: {DIVERGENCE_REASONS.get(code, 'unknown')}; "
+            f"adaptation frozen at the last accepted estimate (m^ = {self._s[0]:.4g} kg, r^ = {np.round(self._s[R_HAT], 4).tolist()} m)"
+        )
 
     def command(self, obs: np.ndarray) -> np.ndarray:
         """The commanded wrench at the grasp point."""
@@ -444,7 +600,18 @@ class DirectAdaptiveController(ScriptedPolicy):
         self.gains = gains if gains is not None else DirectGains()
         if self._adapt:
             self.name = "direct" if self.gains.projection else "direct-noproj"
-        self.team = [DirectAgent(i, prior, self.gains, self.dt, adapt=self._adapt) for i in range(len(self.agents))]
+        n = len(self.agents)
+        self._S = np.zeros((n, STATE_DIM))
+        self.team = [DirectAgent(i, prior, self.gains, self.dt, adapt=self._adapt, state=self._S[i]) for i in range(n)]
+        self._G = np.stack([a.gains for a in self.team])
+        self._LO = np.stack([a.lo for a in self.team])
+        self._HI = np.stack([a.hi for a in self.team])
+        self._EPS = np.stack([a.eps for a in self.team])
+        self._obs = np.zeros((n, OBS_DIM))
+        self._obs_prev = np.zeros((n, OBS_DIM))
+        self._frozen = np.zeros((n, 2), dtype=np.int64)
+        self._started = False
+        self._work = np.empty(TEAM_WORK)
 
     @property
     def diverged(self) -> bool:
@@ -462,11 +629,22 @@ class DirectAdaptiveController(ScriptedPolicy):
         obs = self._stack(observations)
         for agent, o in zip(self.team, obs):
             agent.reset(o)
+        self._frozen[:] = 0
+        self._started = False
 
     def __call__(self, observations: dict) -> dict:
-        obs = self._stack(observations)
-        out = {}
-        for name, agent, o in zip(self.agents, self.team, obs):
-            agent.update(o)
-            out[name] = agent.command(o)
-        return out
+        """One compiled :func:`direct_team_step` (every agent's update and command); the agents'
+        divergence records are filled in when an update is rejected."""
+        obs = stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
+        u = np.empty((len(self.team), 6))
+        new = direct_team_step(self._S, obs, self._obs_prev, self._started, 0, self._G, self._LO, self._HI, self._EPS,
+                               self.dt, self._frozen, u, self._work)
+        if new:
+            for i, agent in enumerate(self.team):
+                if self._frozen[i, 0] != 0 and not agent.diverged:
+                    agent._record_divergence(int(self._frozen[i, 0]), float(obs[i, 0]))
+        if not self._started:
+            self._started = True
+            for agent, o in zip(self.team, self._obs_prev):
+                agent._obs_prev = o  # a row of the team's buffer, kept current by every step
+        return dict(zip(self.agents, u))

@@ -43,13 +43,30 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from controllers.adaptation import box_step_diag, natural_velocity, project_box_diag, project_theta, theta_step
+from controllers.adaptation import (
+    NATURAL_VELOCITY_WORK,
+    PROJECT_THETA_WORK,
+    THETA_STEP_WORK,
+    _natural_velocity_ws,
+    _project_theta_ws,
+    _theta_step_ws,
+    box_step1,
+    project_diag1,
+)
 from controllers.base import Prior, ScriptedPolicy
-from controllers.signals import command_signals, unpack_observation
+from controllers.signals import command_signals_tuple, measured_pose_views, stack_observations_into
 from coopmanip_env._jit import njit
-from coopmanip_env.actuation import Hbar, Hbar_solve, Y_rho, rho_from
-from coopmanip_env.dynamics import coriolis_matrix, mass_matrix, regressor
-from coopmanip_env.so3 import lu_factor_into, lu_solve_into, mtv, mv, solve_small
+from coopmanip_env.actuation import Hbar, Hbar_mv_into, Hbar_solve_into, Y_rho_T_into, rho_from
+from coopmanip_env.dynamics import (
+    coriolis_matrix,
+    coriolis_matrix_into,
+    mass_matrix,
+    mass_matrix_into,
+    mass_matrix_solve_into,
+    regressor_into,
+)
+from coopmanip_env.observation import OBS, OBS_DIM
+from coopmanip_env.so3 import gauss_solve_into, mtv_into, mv, solve_small
 
 # ---- layout of an agent's state vector s (31,) -------------------------------------------
 XI = slice(0, 6)
@@ -66,6 +83,7 @@ G_KOBS = slice(4, 10)
 G_N = slice(10, 16)
 G_T = slice(16, 22)
 G_UPS = slice(22, 31)
+G_KOBS0, G_N0, G_T0, G_UPS0 = G_KOBS.start, G_N.start, G_T.start, G_UPS.start
 GAINS_DIM = 31
 
 
@@ -133,6 +151,68 @@ def observer_rate(s: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray, xd
 #: step; above it the step is linearly implicit (see the module docstring).
 MAX_EXPLICIT_OBSERVER_STEP = 1.0
 
+# Scratch sizes (float64 entries) of the allocation-free kernels ``_*_ws(..., work)``. The public
+# kernels allocate one such buffer per call; the team step passes one buffer for every agent.
+OBSERVER_WORK = 36 + 42 + 6 + 36
+_UPD_SCRATCH = 123  # offset of the nested kernels' scratch in _indirect_update_ws's work
+UPDATE_WORK = _UPD_SCRATCH + max(OBSERVER_WORK, NATURAL_VELOCITY_WORK, PROJECT_THETA_WORK, THETA_STEP_WORK)
+COMMAND_WORK = 36 + 36 + 6 + 6 + 18
+#: scratch of :func:`indirect_team_step`
+TEAM_WORK = max(UPDATE_WORK, COMMAND_WORK)
+
+_U = OBS.slices["u"].start
+
+
+@njit
+def _observer_step_rate_ws(
+    s: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray, xdot: np.ndarray, u: np.ndarray, g: np.ndarray, dt: float,
+    out: np.ndarray, work: np.ndarray,
+) -> None:
+    """``out (6,) <- observer_step_rate(...)`` (no allocation); work: :data:`OBSERVER_WORK`."""
+    theta = s[THETA]
+    C = work[0:36].reshape((6, 6))
+    B = work[36:78].reshape((6, 7))  # [C + K_obs | rhs], overwritten by M^-1 [C + K_obs | rhs]
+    rhs = work[78:84]
+    coriolis_matrix_into(R, v, w, theta, C)
+    # rhs = Hbar u - C xi - K_obs (xi - alpha xdot), in the operation order of the array form
+    Hbar_mv_into(R, s[LAM], s[RHO], u, rhs)
+    alpha = g[G_ALPHA]
+    for i in range(6):
+        cx = 0.0
+        for l in range(6):
+            cx += C[i, l] * s[l]  # s[0:6] = xi
+        rhs[i] = (rhs[i] - cx) - g[G_KOBS0 + i] * (s[i] - alpha * xdot[i])
+    for i in range(6):
+        for j in range(6):
+            B[i, j] = C[i, j] + g[G_KOBS0 + j] if i == j else C[i, j]
+        B[i, 6] = rhs[i]
+    # one block solve with M (no 6x6 factorisation) serves the stiffness test
+    # Z = M^-1 (C + K_obs) (six columns) and the explicit rate M^-1 rhs (the seventh)
+    if not mass_matrix_solve_into(R, theta, B):
+        raise np.linalg.LinAlgError("Matrix is singular.")
+    stiff = 0.0
+    for i in range(6):
+        row = 0.0
+        for j in range(6):
+            row += abs(B[i, j])
+        stiff = max(stiff, row)
+    if dt * stiff <= MAX_EXPLICIT_OBSERVER_STEP:
+        for i in range(6):
+            out[i] = B[i, 6]
+        return
+    # stiff (rare): linearly implicit Euler, (M + dt (C + K_obs)) rate = rhs, by elimination
+    M = work[84:120].reshape((6, 6))
+    X = work[36:42].reshape((6, 1))
+    mass_matrix_into(R, theta, M)
+    for i in range(6):
+        for j in range(6):
+            M[i, j] = M[i, j] + dt * (C[i, j] + g[G_KOBS0 + j] if i == j else C[i, j])
+        X[i, 0] = rhs[i]
+    if not gauss_solve_into(M, X):
+        raise np.linalg.LinAlgError("Matrix is singular.")
+    for i in range(6):
+        out[i] = X[i, 0]
+
 
 @njit
 def observer_step_rate(
@@ -143,34 +223,71 @@ def observer_step_rate(
     :func:`observer_rate` (forward Euler) unless the observer is stiff for this dt
     (``dt ||M^-1 (C + K_obs)||_inf > MAX_EXPLICIT_OBSERVER_STEP``); then the linearly implicit
     Euler rate ``(M + dt (C + K_obs))^-1 (Hbar u - C xi - K_obs (xi - alpha xdot))``.
+    s (31,), R (3, 3), v, w (3,), xdot (6,) = [v; w], u (6,), g packed gains, dt [s].
     """
+    out = np.empty(6)
+    _observer_step_rate_ws(s, R, v, w, xdot, u, g, dt, out, np.empty(OBSERVER_WORK))
+    return out
+
+
+@njit
+def _check_agent(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> None:
+    if s.shape[0] != STATE_DIM or obs.shape[0] != OBS_DIM or g.shape[0] != GAINS_DIM:
+        raise ValueError("indirect controller: need s (31,), obs (OBS_DIM,) and packed gains (31,)")
+
+
+@njit
+def _check_bounds(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> None:
+    if lo.shape[0] != 25 or hi.shape[0] != 25 or eps.shape[0] != 25:
+        raise ValueError("indirect_update: lo, hi, eps must have shape (25,) ([theta, lambda, rho])")
+
+
+@njit
+def _indirect_update_ws(
+    s: np.ndarray, obs_prev: np.ndarray, u: np.ndarray, xi_sum_prev: np.ndarray,
+    g: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps: np.ndarray, dt: float, work: np.ndarray,
+) -> None:
+    """:func:`indirect_update` without allocation; work: :data:`UPDATE_WORK` (shapes not checked)."""
+    R, v, w = measured_pose_views(obs_prev)
+    xdot = work[0:6]
+    xi = work[6:12]
+    xi_dot = work[12:18]
+    xi_err = work[18:24]
+    b = work[24:34]
+    nat = work[34:44]
+    th_dot = work[44:54]
+    Y = work[54:114].reshape((6, 10))
+    yr = work[114:123]
+    scratch = work[_UPD_SCRATCH:]
+    for k in range(3):
+        xdot[k] = v[k]
+        xdot[3 + k] = w[k]
+    for k in range(6):
+        xi[k] = s[k]
+    _observer_step_rate_ws(s, R, v, w, xdot, u, g, dt, xi_dot, scratch)
+    for k in range(6):
+        xi_err[k] = xi_sum_prev[k] - xdot[k]
+    # inertial parameters: natural gradient, projection, geodesic step (stays consistent); the
+    # step writes s[THETA] in place (theta_step reads theta only before its first write)
+    regressor_into(R, v, w, xi_dot, xi, Y)
+    mtv_into(Y, xi_err, b)
     theta = s[THETA]
-    xi = s[XI]
-    M = mass_matrix(R, theta)
-    C = coriolis_matrix(R, v, w, theta)
-    rhs = mv(Hbar(R, s[LAM], s[RHO]), u) - mv(C, xi) - g[G_KOBS] * (xi - g[G_ALPHA] * xdot)
-    A = C.copy()
-    for j in range(6):
-        A[j, j] += g[G_KOBS][j]
-    # one LU factorisation of M (small dense LU with partial pivoting: no LAPACK call) serves the
-    # stiffness test Z = M^-1 A (six right-hand sides) and the explicit rate M^-1 rhs
-    LU = np.empty((6, 6))
-    piv = np.empty(6, dtype=np.int64)
-    if not lu_factor_into(M, LU, piv):
-        raise np.linalg.LinAlgError("Matrix is singular.")
-    z = np.empty(6)
-    stiff_rows = np.zeros(6)
-    for j in range(6):
-        lu_solve_into(LU, piv, A[:, j], z)  # column j of Z
-        for i in range(6):
-            stiff_rows[i] += abs(z[i])
-    stiff = 0.0
-    for i in range(6):
-        stiff = max(stiff, stiff_rows[i])
-    if dt * stiff <= MAX_EXPLICIT_OBSERVER_STEP:
-        lu_solve_into(LU, piv, rhs, z)
-        return z
-    return solve_small(M + dt * A, rhs)
+    tlo, thi, teps = lo[0:10], hi[0:10], eps[0:10]
+    _natural_velocity_ws(theta, b, g[G_GAMMA], nat, scratch)
+    _project_theta_ws(theta, nat, tlo, thi, teps, th_dot, scratch)
+    _theta_step_ws(theta, th_dot, dt, tlo, thi, teps, theta, scratch)
+    # efficiencies and grasp offsets: projected rate and clipped Euler step, coordinate by coordinate
+    for k in range(6):
+        j = 16 + k
+        rate = project_diag1(s[j], (-g[G_T0 + k] * u[k]) * xi_err[k], lo[10 + k], hi[10 + k], eps[10 + k])
+        s[j] = box_step1(s[j], rate, dt, lo[10 + k], hi[10 + k], eps[10 + k])
+    Y_rho_T_into(R, u, xi_err, yr)
+    for k in range(9):
+        j = 22 + k
+        rate = project_diag1(s[j], -g[G_UPS0 + k] * yr[k], lo[16 + k], hi[16 + k], eps[16 + k])
+        s[j] = box_step1(s[j], rate, dt, lo[16 + k], hi[16 + k], eps[16 + k])
+    for k in range(6):
+        s[k] = xi[k] + dt * xi_dot[k]
 
 
 @njit
@@ -182,42 +299,94 @@ def indirect_update(
 
     obs_prev (OBS_DIM,): the agent's observation at t_{k-1}; u (6,): the wrench its actuator
     produced over [t_{k-1}, t_k]; xi_sum_prev (6,): the leader's broadcast at t_{k-1};
-    g: packed gains; lo, hi, eps (25,): bounds of [theta, lambda, rho].
+    g: packed gains (31,); lo, hi, eps (25,): bounds of [theta, lambda, rho].
     """
-    p, R, v, w, _pr, _Rr, _vr, _wr, _ar, _alr, _u = unpack_observation(obs_prev)
-    xdot = np.empty(6)
-    xdot[0:3] = v
-    xdot[3:6] = w
-    xi = s[XI].copy()
-    xi_dot = observer_step_rate(s, R, v, w, xdot, u, g, dt)
-    xi_err = xi_sum_prev - xdot
-    # inertial parameters: natural gradient, projection, geodesic step (stays consistent)
-    b = mtv(regressor(R, v, w, xi_dot, xi), xi_err)
-    theta = s[THETA].copy()
-    th_dot = project_theta(theta, natural_velocity(theta, b, g[G_GAMMA]), lo[0:10], hi[0:10], eps[0:10])
-    s[THETA] = theta_step(theta, th_dot, dt, lo[0:10], hi[0:10], eps[0:10])
-    # efficiencies and grasp offsets
-    lam = s[LAM].copy()
-    lam_dot = project_box_diag(lam, -g[G_T] * u * xi_err, lo[10:16], hi[10:16], eps[10:16])
-    s[LAM] = box_step_diag(lam, lam_dot, dt, lo[10:16], hi[10:16], eps[10:16])
-    rho = s[RHO].copy()
-    rho_dot = project_box_diag(rho, -g[G_UPS] * mtv(Y_rho(R, u), xi_err), lo[16:25], hi[16:25], eps[16:25])
-    s[RHO] = box_step_diag(rho, rho_dot, dt, lo[16:25], hi[16:25], eps[16:25])
-    s[XI] = xi + dt * xi_dot
+    _check_agent(s, obs_prev, g)
+    _check_bounds(lo, hi, eps)
+    if u.shape[0] != 6 or xi_sum_prev.shape[0] != 6:
+        raise ValueError("indirect_update: u and xi_sum_prev must have shape (6,)")
+    _indirect_update_ws(s, obs_prev, u, xi_sum_prev, g, lo, hi, eps, dt, np.empty(UPDATE_WORK))
+
+
+@njit
+def _indirect_command_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
+    """``out (6,) <- indirect_command(s, obs, g)`` (no allocation); work: :data:`COMMAND_WORK`."""
+    R, v, w = measured_pose_views(obs)
+    cs = command_signals_tuple(obs, g[G_KP], g[G_KS])  # xdot, xdot_cmd, xddot_cmd, p~, sigma~
+    theta = s[THETA]
+    M = work[0:36].reshape((6, 6))
+    C = work[36:72].reshape((6, 6))
+    a = work[72:78]
+    y = work[78:84]
+    sig = work[84:102]
+    for k in range(18):
+        sig[k] = cs[k]
+    mass_matrix_into(R, theta, M)
+    coriolis_matrix_into(R, v, w, theta, C)
+    alpha = g[G_ALPHA]
+    # y = C xi + K_obs (xi - alpha xdot) + M (alpha xddot_cmd - N z), z = xi - alpha xdot_cmd
+    for j in range(6):
+        z = s[j] - alpha * sig[6 + j]
+        a[j] = alpha * sig[12 + j] - g[G_N0 + j] * z
+    for i in range(6):
+        cx = 0.0
+        ma = 0.0
+        for l in range(6):
+            cx += C[i, l] * s[l]
+            ma += M[i, l] * a[l]
+        y[i] = (cx + g[G_KOBS0 + i] * (s[i] - alpha * sig[i])) + ma
+    Hbar_solve_into(R, s[LAM], s[RHO], y, out)
 
 
 @njit
 def indirect_command(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> np.ndarray:
     """Commanded wrench u_i_cmd (6,) of agent state s (31,) at observation obs (control law (20))."""
-    p, R, v, w, _pr, _Rr, _vr, _wr, _ar, _alr, _u = unpack_observation(obs)
-    xdot, xdot_cmd, xddot_cmd, _pe, _se = command_signals(obs, g[G_KP], g[G_KS])
-    theta = s[THETA]
-    xi = s[XI]
-    alpha = g[G_ALPHA]
-    M = mass_matrix(R, theta)
-    z = xi - alpha * xdot_cmd
-    y = mv(coriolis_matrix(R, v, w, theta), xi) + g[G_KOBS] * (xi - alpha * xdot) + mv(M, alpha * xddot_cmd - g[G_N] * z)
-    return Hbar_solve(R, s[LAM], s[RHO], y)
+    _check_agent(s, obs, g)
+    out = np.empty(6)
+    _indirect_command_ws(s, obs, g, out, np.empty(COMMAND_WORK))
+    return out
+
+
+@njit
+def indirect_team_step(
+    S: np.ndarray, obs: np.ndarray, obs_prev: np.ndarray, started: bool, xi_sum: np.ndarray, messages: np.ndarray,
+    broadcast: np.ndarray, G: np.ndarray, LO: np.ndarray, HI: np.ndarray, EPS: np.ndarray, dt: float,
+    u_cmd: np.ndarray, work: np.ndarray,
+) -> None:
+    """One control step of the whole team with the ideal leader (steps 1-3 of the module doc):
+    what :class:`IndirectAdaptiveController` does per step, in one compiled call; the runner's
+    loop calls it too.
+
+    S (N, 31): every agent's state, advanced in place; obs (N, OBS_DIM): the observations at
+    t_k; obs_prev (N, OBS_DIM): those at t_{k-1} (read if ``started``, then overwritten by obs);
+    xi_sum (6,): the broadcast of t_{k-1} in, that of t_k out; messages (N, 6), broadcast (6,):
+    out, the leader's record (each ``xi_i`` sent, and their sum); G (N, 31), LO, HI, EPS (N, 25):
+    gains and bounds; u_cmd (N, 6): out, the commanded wrenches; work: :data:`TEAM_WORK`
+    scratch. ``started`` False (the first step after reset): no update, commands only.
+    """
+    n = S.shape[0]
+    if (S.shape[1] != STATE_DIM or obs.shape[0] != n or obs.shape[1] != OBS_DIM or obs_prev.shape[0] != n
+            or obs_prev.shape[1] != OBS_DIM or G.shape[0] != n or G.shape[1] != GAINS_DIM or LO.shape[0] != n
+            or LO.shape[1] != 25 or HI.shape[0] != n or HI.shape[1] != 25 or EPS.shape[0] != n or EPS.shape[1] != 25
+            or messages.shape[0] != n or u_cmd.shape[0] != n or xi_sum.shape[0] != 6 or work.shape[0] < TEAM_WORK):
+        raise ValueError("indirect_team_step: inconsistent shapes")
+    if started:
+        for i in range(n):
+            _indirect_update_ws(S[i], obs_prev[i], obs[i, _U : _U + 6], xi_sum, G[i], LO[i], HI[i], EPS[i], dt, work)
+        # the leader: xi = sum_i xi_i, summed in agent order (as np.sum over the messages)
+        for k in range(6):
+            xi_sum[k] = 0.0
+        for i in range(n):
+            for k in range(6):
+                xi_sum[k] += S[i, k]
+    for i in range(n):
+        for k in range(6):
+            messages[i, k] = S[i, k]
+    for k in range(6):
+        broadcast[k] = xi_sum[k]
+    for i in range(n):
+        _indirect_command_ws(S[i], obs[i], G[i], u_cmd[i], work)
+    obs_prev[:, :] = obs
 
 
 # ---------------------------------------------------------------------------------------------
@@ -227,29 +396,49 @@ class Leader:
     """Collects every agent's ``xi_i`` and broadcasts ``xi = sum_i xi_i``.
 
     ``channel`` (optional) maps the list of messages to what is actually summed, to model delays
-    or drops later; ``last_messages`` and ``last_broadcast`` can be inspected.
+    or drops later; ``last_messages`` (list of (6,) copies) and ``last_broadcast`` (6,) can be
+    inspected. With the ideal channel (None) :class:`IndirectAdaptiveController` runs the
+    leader inside its compiled team step, which writes the same record into ``_messages`` and
+    ``_broadcast``.
     """
 
     def __init__(self, n_agents: int, channel: Callable[[list], list] | None = None) -> None:
         self.n_agents = n_agents
         self.channel = channel
-        self.last_messages: list[np.ndarray] = []
-        self.last_broadcast = np.zeros(6)
+        self._messages = np.zeros((n_agents, 6))
+        self._broadcast = np.zeros(6)
+        self._have_messages = False
+
+    @property
+    def last_messages(self) -> list[np.ndarray]:
+        """The messages of the last broadcast, in agent order (copies; [] before the first)."""
+        return [m.copy() for m in self._messages] if self._have_messages else []
+
+    @property
+    def last_broadcast(self) -> np.ndarray:
+        """The last broadcast (6,) (a copy; zeros before the first)."""
+        return self._broadcast.copy()
 
     def broadcast(self, messages: Sequence[np.ndarray]) -> np.ndarray:
         if len(messages) != self.n_agents:
             raise ValueError(f"leader expected {self.n_agents} messages, got {len(messages)}")
         msgs = [np.array(m, dtype=float) for m in messages]
-        self.last_messages = msgs
         received = self.channel(msgs) if self.channel is not None else msgs
-        self.last_broadcast = np.sum(received, axis=0)
-        return self.last_broadcast.copy()
+        total = np.sum(received, axis=0)
+        self._messages[:] = msgs
+        self._broadcast[:] = total
+        self._have_messages = True
+        return self._broadcast.copy()
 
 
 class IndirectAgent:
-    """One robot's part of the controller: observer state xi_i and estimates theta^, lambda^, rho^."""
+    """One robot's part of the controller: observer state xi_i and estimates theta^, lambda^, rho^.
 
-    def __init__(self, index: int, prior: Prior, gains: IndirectGains, dt: float) -> None:
+    ``state``: optional (31,) float64 array to hold ``s`` (the controller passes rows of its
+    team array so that its compiled team step and the agent objects share one state).
+    """
+
+    def __init__(self, index: int, prior: Prior, gains: IndirectGains, dt: float, state: np.ndarray | None = None) -> None:
         self.index = index
         self.dt = dt
         alpha = float(prior.alpha[index])
@@ -265,71 +454,121 @@ class IndirectAgent:
         self.eps = np.concatenate([prior.theta_eps, np.full(6, gains.lambda_eps), np.full(9, gains.rho_eps)])
         self._theta0 = np.asarray(prior.theta, dtype=float).copy()
         self._r0 = r0.copy()
-        self.s = np.zeros(STATE_DIM)
+        if state is None:
+            state = np.zeros(STATE_DIM)
+        elif state.shape != (STATE_DIM,) or state.dtype != np.float64:
+            raise ValueError(f"IndirectAgent: state must be a ({STATE_DIM},) float64 array")
+        self._s = state
         self._obs_prev: np.ndarray | None = None
+
+    @property
+    def s(self) -> np.ndarray:
+        """The whole state (31,) = [xi, theta^, lambda^, rho^] (a view; assigning copies into it)."""
+        return self._s
+
+    @s.setter
+    def s(self, value: np.ndarray) -> None:
+        self._s[:] = value
 
     # views on the state, named as in the paper
     @property
     def xi(self) -> np.ndarray:
-        return self.s[XI]
+        return self._s[XI]
 
     @property
     def theta_hat(self) -> np.ndarray:
-        return self.s[THETA]
+        return self._s[THETA]
 
     @property
     def lambda_hat(self) -> np.ndarray:
-        return self.s[LAM]
+        return self._s[LAM]
 
     @property
     def rho_hat(self) -> np.ndarray:
-        return self.s[RHO]
+        return self._s[RHO]
 
     def reset(self, obs: np.ndarray) -> None:
         xdot = np.concatenate([obs[13:16], obs[16:19]])
-        self.s[XI] = self.gains[G_ALPHA] * xdot
-        self.s[THETA] = self._theta0
-        self.s[LAM] = 1.0
-        self.s[RHO] = rho_from(np.ones(6), self._r0)
+        self._s[XI] = self.gains[G_ALPHA] * xdot
+        self._s[THETA] = self._theta0
+        self._s[LAM] = 1.0
+        self._s[RHO] = rho_from(np.ones(6), self._r0)
         self._obs_prev = None
 
     def update(self, obs: np.ndarray, xi_sum_prev: np.ndarray) -> None:
         """Step 1: advance the observer and estimates to the time of ``obs``."""
         if self._obs_prev is not None:
-            u = obs[43:49]
-            indirect_update(self.s, self._obs_prev, u, xi_sum_prev, self.gains, self.lo, self.hi, self.eps, self.dt)
+            u = obs[_U : _U + 6]
+            indirect_update(self._s, self._obs_prev, u, xi_sum_prev, self.gains, self.lo, self.hi, self.eps, self.dt)
         self._obs_prev = obs
 
     def message(self) -> np.ndarray:
         """Step 2: what this agent sends to the leader."""
-        return self.s[XI].copy()
+        return self._s[XI].copy()
 
     def command(self, obs: np.ndarray) -> np.ndarray:
         """Step 3: the commanded wrench."""
-        return indirect_command(self.s, obs, self.gains)
+        return indirect_command(self._s, obs, self.gains)
 
 
 class IndirectAdaptiveController(ScriptedPolicy):
-    """The paper's distributed indirect adaptive controller over the PettingZoo dicts."""
+    """The paper's distributed indirect adaptive controller over the PettingZoo dicts.
+
+    With the ideal leader (``channel=None``) one call is one compiled :func:`indirect_team_step`
+    (every agent's update, the leader's sum, every agent's command); with a ``channel`` the
+    agents and the :class:`Leader` exchange their messages in Python, so delays or drops can be
+    modelled. Both run the same kernels; ``team[i].s`` are rows of one (N, 31) array.
+    """
 
     name = "indirect"
 
     def __init__(self, agents: Sequence[str], dt: float, prior: Prior, gains: IndirectGains | None = None, channel: Callable | None = None) -> None:
         super().__init__(agents, dt, prior)
         self.gains = gains if gains is not None else IndirectGains()
-        self.team = [IndirectAgent(i, prior, self.gains, self.dt) for i in range(len(self.agents))]
-        self.leader = Leader(len(self.agents), channel)
+        n = len(self.agents)
+        self._S = np.zeros((n, STATE_DIM))
+        self.team = [IndirectAgent(i, prior, self.gains, self.dt, state=self._S[i]) for i in range(n)]
+        self.leader = Leader(n, channel)
         self._xi_sum = np.zeros(6)
+        self._G = np.stack([a.gains for a in self.team])
+        self._LO = np.stack([a.lo for a in self.team])
+        self._HI = np.stack([a.hi for a in self.team])
+        self._EPS = np.stack([a.eps for a in self.team])
+        self._obs = np.zeros((n, OBS_DIM))
+        self._obs_prev = np.zeros((n, OBS_DIM))
+        self._started = False
+        self._work = np.empty(TEAM_WORK)
 
     def reset(self, observations: dict, infos: dict | None = None) -> None:
         obs = self._stack(observations)
         for agent, o in zip(self.team, obs):
             agent.reset(o)
+        self._started = False
         self._xi_sum = self.leader.broadcast([a.message() for a in self.team])
 
     def __call__(self, observations: dict) -> dict:
-        obs = self._stack(observations)
+        obs = stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
+        if self.leader.channel is None:
+            u = np.empty((len(self.team), 6))
+            leader = self.leader
+            indirect_team_step(self._S, obs, self._obs_prev, self._started, self._xi_sum, leader._messages, leader._broadcast,
+                               self._G, self._LO, self._HI, self._EPS, self.dt, u, self._work)
+            leader._have_messages = True
+            if not self._started:
+                self._started = True
+                self._point_agents_at_obs_prev()
+            return dict(zip(self.agents, u))
+        # a user channel: the per-agent path through the Leader (same kernels); each agent's
+        # previous observation is its row of the team's buffer
         for agent, o in zip(self.team, obs):
             agent.update(o, self._xi_sum)
         self._xi_sum = self.leader.broadcast([a.message() for a in self.team])
-        return {name: agent.command(o) for name, agent, o in zip(self.agents, self.team, obs)}
+        out = {name: agent.command(o) for name, agent, o in zip(self.agents, self.team, obs)}
+        self._obs_prev[:] = obs
+        self._started = True
+        self._point_agents_at_obs_prev()
+        return out
+
+    def _point_agents_at_obs_prev(self) -> None:
+        for agent, o in zip(self.team, self._obs_prev):
+            agent._obs_prev = o  # a row of the team's buffer, kept current by every step

@@ -19,10 +19,12 @@ import numba
 import numpy as np
 
 from controllers.base import Prior, ScriptedPolicy
-from controllers.direct import DIVERGENCE_REASONS, DirectAdaptiveController, DirectGains, direct_command, direct_update
+from controllers.direct import DIVERGENCE_REASONS, DirectAdaptiveController, DirectGains, direct_team_step
+from controllers.direct import TEAM_WORK as DIRECT_TEAM_WORK
 from controllers.direct import THETA as THETA_DIRECT
+from controllers.indirect import TEAM_WORK as INDIRECT_TEAM_WORK
 from controllers.indirect import THETA as THETA_INDIRECT
-from controllers.indirect import IndirectAdaptiveController, IndirectGains, indirect_command, indirect_update
+from controllers.indirect import IndirectAdaptiveController, IndirectGains, indirect_team_step
 from controllers.nominal import NominalController
 from coopmanip_env._jit import njit
 from coopmanip_env.env import CoopManipEnv
@@ -96,8 +98,10 @@ def _run(
     frozen: np.ndarray,
     out_perr: np.ndarray, out_serr: np.ndarray, out_cmd: np.ndarray, out_wrench: np.ndarray, out_state: np.ndarray,
 ) -> tuple:
-    """One episode: the controller kernels of every agent and the environment's own step
-    (:func:`coopmanip_env.plant.transition`), ``noise.shape[0]`` steps at most.
+    """One episode: the controller's team step (:func:`controllers.indirect.indirect_team_step`
+    or :func:`controllers.direct.direct_team_step`, the very call the controller objects make)
+    and the environment's own step (:func:`coopmanip_env.plant.transition`),
+    ``noise.shape[0]`` steps at most.
 
     ``params``, ``fault_*``: the packed plant data and fault schedule (``pack_params``,
     ``pack_faults``; padding faults at t = inf never fire); ``x``, ``lam``,
@@ -116,35 +120,26 @@ def _run(
     wrenches = np.empty((4 * n, 6))
     diag = np.empty(DIAG_DIM)
     ref_given = np.zeros(REF_DIM)
+    work = np.empty(max(INDIRECT_TEAM_WORK, DIRECT_TEAM_WORK))
+    # the leader's broadcast after reset (the sum of the agents' xi_i, as Leader.broadcast)
     xi_sum = np.zeros(6)
     for i in range(n):
         xi_sum += S[i, 0:6]
+    messages = np.empty((n, 6))
+    broadcast = np.empty(6)
     dt = params[P_DT]
     for k in range(n_steps):
-        # --- controller: update with the wrench produced over the last period, then command
+        # --- controller: update with the wrench produced over the last period (from step 1
+        # on), then command; the team step also moves obs into obs_prev
         if kind == KIND_INDIRECT:
-            if k > 0:
-                for i in range(n):
-                    indirect_update(S[i], obs_prev[i], obs[i, 43:49], xi_sum, G[i], LO[i], HI[i], EPS[i], dt)
-                xi_sum[:] = 0.0
-                for i in range(n):
-                    xi_sum += S[i, 0:6]
-            for i in range(n):
-                u_cmd[i] = indirect_command(S[i], obs[i], G[i])
+            indirect_team_step(S, obs, obs_prev, k > 0, xi_sum, messages, broadcast, G, LO, HI, EPS, dt, u_cmd, work)
         else:
-            for i in range(n):
-                if k > 0 and frozen[i, 0] == 0:
-                    code = direct_update(S[i], obs_prev[i], G[i], LO[i], HI[i], EPS[i], dt)
-                    if code != 0:
-                        frozen[i, 0] = code
-                        frozen[i, 1] = k
-                u_cmd[i] = direct_command(S[i], obs[i], G[i])
+            direct_team_step(S, obs, obs_prev, k > 0, k, G, LO, HI, EPS, dt, frozen, u_cmd, work)
         # --- plant: the environment's step (a non-finite command is refused: code 4)
         code, _r = transition(params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, u_cmd, noise[k], ref_given,
                               wrenches, obs_next, diag)
         if code < 0:
             return k, 4
-        obs_prev[:, :] = obs
         obs[:, :] = obs_next
         out_perr[k] = diag[0]
         out_serr[k] = diag[1]

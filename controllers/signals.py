@@ -13,15 +13,36 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip_env._jit import njit
+from coopmanip_env._jit import njit, njit_inline
 from coopmanip_env.observation import OBS
-from coopmanip_env.plant import tracking_errors
-from coopmanip_env.so3 import cross, mm, mrp_G, mv
+from coopmanip_env.plant import tracking_errors9
+from coopmanip_env.so3 import mm9, skew9, t9
 
 _S = OBS.slices
 _P, _R, _V, _W = _S["p"].start, _S["R"].start, _S["v"].start, _S["w"].start
 _PR, _RR, _VR, _WR, _AR, _ALR = (_S[k].start for k in ("p_ref", "R_ref", "v_ref", "w_ref", "a_ref", "alpha_ref"))
 _U = _S["u"].start
+
+
+def stack_observations_into(observations: dict, agents: list, out: np.ndarray, who: str) -> np.ndarray:
+    """Copy ``observations[a]`` for a in agents into the rows of ``out`` (N, OBS_DIM) float64
+    and return it (a controller's reused buffer: no allocation). ValueError naming the missing
+    agent or the bad shape."""
+    try:
+        for i, a in enumerate(agents):
+            out[i] = observations[a]
+    except KeyError as exc:
+        raise ValueError(f"{who}: observation of {exc.args[0]} is missing; expected {agents}") from None
+    except ValueError as exc:
+        raise ValueError(f"{who}: observation of {a} must have shape ({out.shape[1]},): {exc}") from None
+    return out
+
+
+@njit_inline
+def measured_pose_views(o: np.ndarray) -> tuple:
+    """(R (3, 3), v (3,), w (3,)) views of one observation (the hot kernels' subset of
+    :func:`unpack_observation`)."""
+    return o[_R : _R + 9].reshape((3, 3)), o[_V : _V + 3], o[_W : _W + 3]
 
 
 @njit
@@ -34,23 +55,62 @@ def unpack_observation(o: np.ndarray) -> tuple:
     )
 
 
+@njit_inline
+def _vec3(o: np.ndarray, k: int) -> tuple:
+    return o[k], o[k + 1], o[k + 2]
+
+
+@njit_inline
+def _mat9(o: np.ndarray, k: int) -> tuple:
+    return o[k], o[k + 1], o[k + 2], o[k + 3], o[k + 4], o[k + 5], o[k + 6], o[k + 7], o[k + 8]
+
+
+@njit_inline
+def command_signals_tuple(o: np.ndarray, k_p: float, k_s: float) -> tuple:
+    """:func:`command_signals` as one 24-tuple of scalars (no allocation; the hot-path form):
+    ``xdot (6), xdot_cmd (6), xddot_cmd (6), p~ (3), sigma~ (3)``."""
+    p, R, v, w = _vec3(o, _P), _mat9(o, _R), _vec3(o, _V), _vec3(o, _W)
+    w_ref, a_ref, al_ref = _vec3(o, _WR), _vec3(o, _AR), _vec3(o, _ALR)
+    pe0, pe1, pe2, se0, se1, se2, ve0, ve1, ve2, we0, we1, we2 = tracking_errors9(
+        p, R, v, w, _vec3(o, _PR), _mat9(o, _RR), _vec3(o, _VR), w_ref)
+    Rt = mm9(R, t9(_mat9(o, _RR)))  # R~ = R R_ref^T
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = Rt
+    # R~ w_ref and R~ alpha_ref, in the order of mv
+    q0 = r00 * w_ref[0] + r01 * w_ref[1] + r02 * w_ref[2]
+    q1 = r10 * w_ref[0] + r11 * w_ref[1] + r12 * w_ref[2]
+    q2 = r20 * w_ref[0] + r21 * w_ref[1] + r22 * w_ref[2]
+    b0 = r00 * al_ref[0] + r01 * al_ref[1] + r02 * al_ref[2]
+    b1 = r10 * al_ref[0] + r11 * al_ref[1] + r12 * al_ref[2]
+    b2 = r20 * al_ref[0] + r21 * al_ref[1] + r22 * al_ref[2]
+    # 0.5 G(sigma~) w~ with G = (1 + |s|^2)/2 I3 - [s]x + [s]x^2 (the entries of mrp_G)
+    S = skew9(se0, se1, se2)
+    SS = mm9(S, S)
+    kg = 0.5 * (1.0 + (se0 * se0 + se1 * se1 + se2 * se2))
+    G = (((kg - S[0]) + SS[0]), (((kg * 0.0) - S[1]) + SS[1]), (((kg * 0.0) - S[2]) + SS[2]),
+         (((kg * 0.0) - S[3]) + SS[3]), ((kg - S[4]) + SS[4]), (((kg * 0.0) - S[5]) + SS[5]),
+         (((kg * 0.0) - S[6]) + SS[6]), (((kg * 0.0) - S[7]) + SS[7]), ((kg - S[8]) + SS[8]))
+    gw0 = G[0] * we0 + G[1] * we1 + G[2] * we2
+    gw1 = G[3] * we0 + G[4] * we1 + G[5] * we2
+    gw2 = G[6] * we0 + G[7] * we1 + G[8] * we2
+    c0, c1, c2 = w[1] * q2 - w[2] * q1, w[2] * q0 - w[0] * q2, w[0] * q1 - w[1] * q0  # w x (R~ w_ref)
+    kh = k_s * 0.5
+    return (
+        v[0], v[1], v[2], w[0], w[1], w[2],
+        o[_VR] - k_p * pe0, o[_VR + 1] - k_p * pe1, o[_VR + 2] - k_p * pe2, q0 - k_s * se0, q1 - k_s * se1, q2 - k_s * se2,
+        a_ref[0] - k_p * ve0, a_ref[1] - k_p * ve1, a_ref[2] - k_p * ve2,
+        (c0 + b0) - kh * gw0, (c1 + b1) - kh * gw1, (c2 + b2) - kh * gw2,
+        pe0, pe1, pe2, se0, se1, se2,
+    )
+
+
 @njit
 def command_signals(o: np.ndarray, k_p: float, k_s: float) -> tuple:
     """From one observation (OBS_DIM,): (xdot (6,), xdot_cmd (6,), xddot_cmd (6,), p~ (3,), sigma~ (3,)).
 
     ``xdot`` is the measured [v; w]; gains are scalars (K_p = k_p I3, K_s = k_s I3).
     """
-    p, R, v, w, p_ref, R_ref, v_ref, w_ref, a_ref, al_ref, _u = unpack_observation(o)
-    pe, se, ve, we = tracking_errors(p, R, v, w, p_ref, R_ref, v_ref, w_ref)
-    Rt = mm(R, R_ref.T)
-    Rtw = mv(Rt, w_ref)
-    xdot = np.empty(6)
-    xdot[0:3] = v
-    xdot[3:6] = w
-    xdot_cmd = np.empty(6)
-    xdot_cmd[0:3] = v_ref - k_p * pe
-    xdot_cmd[3:6] = Rtw - k_s * se
-    xddot_cmd = np.empty(6)
-    xddot_cmd[0:3] = a_ref - k_p * ve
-    xddot_cmd[3:6] = cross(w, Rtw) + mv(Rt, al_ref) - k_s * 0.5 * mv(mrp_G(se), we)
-    return xdot, xdot_cmd, xddot_cmd, pe, se
+    t = command_signals_tuple(o, k_p, k_s)
+    out = np.empty(24)
+    for i in range(24):
+        out[i] = t[i]
+    return out[0:6], out[6:12], out[12:18], out[18:21], out[21:24]

@@ -553,7 +553,7 @@ def state_derivative(
 RK4_WORK = 65
 
 
-@njit_inline
+@njit
 def rk4_inplace(x: np.ndarray, dt: float, body: tuple, load: tuple, work: np.ndarray) -> None:
     """:func:`rk4_step` overwriting x (13,); ``work`` (>= RK4_WORK,) is scratch (no allocation).
 

@@ -99,7 +99,7 @@ def sense(x: np.ndarray, noise_std: np.ndarray, z: np.ndarray) -> tuple:
     return o[0:3], o[3:12].reshape((3, 3)), o[12:15], o[15:18]
 
 
-@njit_inline
+@njit
 def observe_into(
     t: float, x: np.ndarray, noise_std: np.ndarray, z: np.ndarray, ref: np.ndarray, produced: np.ndarray, po: int,
     obs_out: np.ndarray, err_out: np.ndarray,
