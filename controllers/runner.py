@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-import numba
 import numpy as np
 
 from controllers.base import Prior, ScriptedPolicy
@@ -27,6 +26,7 @@ from controllers.indirect import THETA as THETA_INDIRECT
 from controllers.indirect import IndirectAdaptiveController, IndirectGains, indirect_team_step
 from controllers.nominal import NominalController
 from coopmanip_env._jit import njit
+from coopmanip_env._threads import ChunkRunner, thread_count
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.metrics import MetricsRecorder, compute_metrics
 from coopmanip_env.observation import OBS, OBS_DIM
@@ -156,7 +156,7 @@ def _batch_body(
     out_perr, out_serr, out_cmd, out_wrench, out_state, steps, codes,
 ):
     """:func:`_run` for every run r (arrays with a leading run axis); ``steps``/``codes`` (R,) out."""
-    for r in numba.prange(params.shape[0]):
+    for r in range(params.shape[0]):
         st, cd = _run(kind, params[r], x[r], lam[r], next_fault[r], fault_times[r], fault_agents[r], fault_lams[r], noise[r],
                       obs0[r], S[r], G[r], LO[r], HI[r], EPS[r], frozen[r], out_perr[r], out_serr[r], out_cmd[r], out_wrench[r],
                       out_state[r])
@@ -164,8 +164,7 @@ def _batch_body(
         codes[r] = cd
 
 
-_batch_serial = njit(_batch_body)
-_batch_parallel = numba.njit(cache=True, nogil=True, parallel=True)(_batch_body)
+_batch = njit(_batch_body)
 
 
 #: Controllers by name: constructor from (env, prior, gains).
@@ -298,9 +297,9 @@ def simulate_batch(
     each run :func:`_run`, the same function ``simulate`` calls): ``[simulate(scenario, controller,
     seed=s, ...) for s in seeds]``, identical run by run.
 
-    ``parallel=True`` spreads the runs over threads (``numba.prange``); measure first, the
-    benchmark (``benchmarks/bench_all.py``) found no gain on a 2-core shared machine. Memory: the
-    traces of every run are kept (about 24 MB per 260 s paper run with 4 agents).
+    ``parallel=True`` (one thread per CPU) or ``parallel=k`` splits the runs into contiguous
+    chunks, one thread each (:class:`coopmanip_env._threads.ChunkRunner`); results are identical.
+    Memory: the traces of every run are kept (about 24 MB per 260 s paper run with 4 agents).
     """
     seeds = [int(s) for s in seeds]
     if not seeds:
@@ -320,9 +319,10 @@ def simulate_batch(
     frozen = np.zeros((R, n, 2), dtype=np.int64)
     steps = np.zeros(R, dtype=np.int64)
     codes = np.zeros(R, dtype=np.int64)
-    kernel = _batch_parallel if parallel else _batch_serial
-    kernel(kind, stack["params"], stack["x"], stack["lam"], stack["next_fault"], ft, fa, fl, stack["noise"], stack["obs0"],
+    runner = ChunkRunner(_batch, R, thread_count(parallel))
+    runner(kind, stack["params"], stack["x"], stack["lam"], stack["next_fault"], ft, fa, fl, stack["noise"], stack["obs0"],
            stack["S"], stack["G"], stack["LO"], stack["HI"], stack["EPS"], frozen, perr, serr, cmd, wrench, state, steps, codes)
+    runner.close()
     return [_result(j, int(steps[r]), int(codes[r]), frozen[r], perr[r], serr[r], cmd[r], wrench[r], state[r]) for r, j in enumerate(jobs)]
 
 
