@@ -19,7 +19,9 @@ Measured (wall clock; medians over repetitions, with the spread where it says so
    in a fresh process, with the numba cache as found (cached) and with an empty temporary
    NUMBA_CACHE_DIR (cold: everything compiled);
 6. peers measured the same way: a plain-numpy RK4 step of one 6-DoF rigid body with 4 wrenches
-   (written below, the "numpy peer"), and VMAS ``transport`` if ``import vmas`` works.
+   (written below, the "numpy peer"; one body per call, and 1024 bodies per call), and VMAS
+   ``transport`` with 4 agents (B = 1 ... 4096) if ``import vmas`` works (e.g.
+   ``pip install --target /tmp/vmas_site vmas==1.5.2`` and ``PYTHONPATH=/tmp/vmas_site``).
 
 Targets of the "fast core" issue are printed beside the numbers; they are reported, never asserted.
 The machine is shared: numbers are noisy, compare medians from the same run.
@@ -287,37 +289,92 @@ def bench_first_call(cold: bool) -> dict:
 # ------------------------------------------------------------------------------------------
 # 6. peers
 # ------------------------------------------------------------------------------------------
+def _cross(a, b):
+    """a x b for (..., 3) arrays (np.cross is several times slower on small arrays)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _mv(M, v):
+    """M v for (..., 3, 3) and (..., 3)."""
+    return np.einsum("...ij,...j->...i", M, v)
+
+
+def _mtv(M, v):
+    """M^T v for (..., 3, 3) and (..., 3)."""
+    return np.einsum("...ji,...j->...i", M, v)
+
+
 def _numpy_peer_derivative(x, m, r_b, Ic, Ic_inv, grasp, wrench):
-    """Plain-numpy rigid body (the peer): state [p, q, v, w], 4 wrenches at grasp points."""
-    q = x[3:7]
-    w0, x0, y0, z0 = q / np.linalg.norm(q)
+    """Plain-numpy rigid body (the peer), as a numpy user writes it: state x (..., 13) =
+    [p, q, v, w], 4 wrenches (..., 4, 6) at grasp points (4, 3); works for one body or a batch."""
+    q = x[..., 3:7] / np.linalg.norm(x[..., 3:7], axis=-1, keepdims=True)
+    w0, x0, y0, z0 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.stack([1 - 2 * (y0 * y0 + z0 * z0), 2 * (x0 * y0 - w0 * z0), 2 * (x0 * z0 + w0 * y0),
+                  2 * (x0 * y0 + w0 * z0), 1 - 2 * (x0 * x0 + z0 * z0), 2 * (y0 * z0 - w0 * x0),
+                  2 * (x0 * z0 - w0 * y0), 2 * (y0 * z0 + w0 * x0), 1 - 2 * (x0 * x0 + y0 * y0)], axis=-1)
+    R = R.reshape(R.shape[:-1] + (3, 3))
+    w = x[..., 10:13]
+    fi = wrench[..., 0:3]
+    f = fi.sum(axis=-2)
+    arms = np.einsum("...ij,kj->...ki", R, grasp)  # R r_k
+    t = wrench[..., 3:6].sum(axis=-2) + _cross(arms, fi).sum(axis=-2)
+    c = _mv(R, r_b)
+    t_c = t - _cross(c, f)
+    wb = _mtv(R, w)
+    wdot = _mv(R, _mv(Ic_inv, _mtv(R, t_c) - _cross(wb, _mv(Ic, wb))))
+    vdot = f / m - _cross(wdot, c) - _cross(w, _cross(w, c))
+    qv = x[..., 3:7]
+    qdot = 0.5 * np.stack([-(w * qv[..., 1:]).sum(axis=-1),
+                           qv[..., 0] * w[..., 0] + w[..., 1] * qv[..., 3] - w[..., 2] * qv[..., 2],
+                           qv[..., 0] * w[..., 1] + w[..., 2] * qv[..., 1] - w[..., 0] * qv[..., 3],
+                           qv[..., 0] * w[..., 2] + w[..., 0] * qv[..., 2] - w[..., 1] * qv[..., 1]], axis=-1)
+    return np.concatenate([x[..., 7:10], qdot, vdot, wdot], axis=-1)
+
+
+def _cross1(a, b):
+    """a x b of two 3-vectors."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _numpy_peer_derivative1(x, m, r_b, Ic, Ic_inv, grasp, wrench):
+    """The peer for one body (13,), written with @ and 3-vector arithmetic (faster than the
+    batched form's einsum/stack on one body)."""
+    q = x[3:7] / np.linalg.norm(x[3:7])
+    w0, x0, y0, z0 = q
     R = np.array([[1 - 2 * (y0 * y0 + z0 * z0), 2 * (x0 * y0 - w0 * z0), 2 * (x0 * z0 + w0 * y0)],
                   [2 * (x0 * y0 + w0 * z0), 1 - 2 * (x0 * x0 + z0 * z0), 2 * (y0 * z0 - w0 * x0)],
                   [2 * (x0 * z0 - w0 * y0), 2 * (y0 * z0 + w0 * x0), 1 - 2 * (x0 * x0 + y0 * y0)]])
     w = x[10:13]
     f = wrench[:, 0:3].sum(axis=0)
-    t = wrench[:, 3:6].sum(axis=0) + np.cross(grasp @ R.T, wrench[:, 0:3]).sum(axis=0)
+    t = wrench[:, 3:6].sum(axis=0)
+    for arm, fi in zip(grasp @ R.T, wrench[:, 0:3]):
+        t = t + _cross1(arm, fi)
     c = R @ r_b
-    t_c = t - np.cross(c, f)
+    t_c = t - _cross1(c, f)
     wb = R.T @ w
-    wdot = R @ (Ic_inv @ (R.T @ t_c - np.cross(wb, Ic @ wb)))
-    vdot = f / m - np.cross(wdot, c) - np.cross(w, np.cross(w, c))
-    qdot = 0.5 * np.array([-w @ q[1:], q[0] * w[0] + w[1] * q[3] - w[2] * q[2], q[0] * w[1] + w[2] * q[1] - w[0] * q[3],
-                           q[0] * w[2] + w[0] * q[2] - w[1] * q[1]])
+    wdot = R @ (Ic_inv @ (R.T @ t_c - _cross1(wb, Ic @ wb)))
+    vdot = f / m - _cross1(wdot, c) - _cross1(w, _cross1(w, c))
+    qv = x[3:7]
+    qdot = 0.5 * np.array([-(w @ qv[1:]), qv[0] * w[0] + w[1] * qv[3] - w[2] * qv[2], qv[0] * w[1] + w[2] * qv[1] - w[0] * qv[3],
+                           qv[0] * w[2] + w[0] * qv[2] - w[1] * qv[1]])
     return np.concatenate([x[7:10], qdot, vdot, wdot])
 
 
 def _numpy_peer_rk4(x, dt, *args):
-    k1 = _numpy_peer_derivative(x, *args)
-    k2 = _numpy_peer_derivative(x + 0.5 * dt * k1, *args)
-    k3 = _numpy_peer_derivative(x + 0.5 * dt * k2, *args)
-    k4 = _numpy_peer_derivative(x + dt * k3, *args)
+    deriv = _numpy_peer_derivative1 if x.ndim == 1 else _numpy_peer_derivative
+    k1 = deriv(x, *args)
+    k2 = deriv(x + 0.5 * dt * k1, *args)
+    k3 = deriv(x + 0.5 * dt * k2, *args)
+    k4 = deriv(x + dt * k3, *args)
     xn = x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    xn[3:7] /= np.linalg.norm(xn[3:7])
+    xn[..., 3:7] /= np.linalg.norm(xn[..., 3:7], axis=-1, keepdims=True)
     return xn
 
 
-def bench_numpy_peer(n_steps: int) -> dict:
+def bench_numpy_peer(n_steps: int, batch: int = 1024) -> dict:
+    """The numpy peer: one body per call (median us per step), and ``batch`` bodies per call
+    (us per body-step). Only the RK4 step: no sensing, reference, faults or observations."""
     rng = np.random.default_rng(0)
     m = 100.0
     r_b = np.array([0.02, -0.015, -0.48])
@@ -332,7 +389,15 @@ def bench_numpy_peer(n_steps: int) -> dict:
         t0 = time.perf_counter()
         x = _numpy_peer_rk4(x, 0.01, m, r_b, Ic, Ic_inv, grasp, wrench)
         ts[k] = time.perf_counter() - t0
-    return {"rk4_step_us": _median_spread(ts * 1e6)}
+    X = np.zeros((batch, 13))
+    X[:, 3] = 1.0
+    W = np.broadcast_to(wrench, (batch, 4, 6)).copy()
+    tb = np.empty(max(5, n_steps // 200))
+    for k in range(tb.shape[0]):
+        t0 = time.perf_counter()
+        X = _numpy_peer_rk4(X, 0.01, m, r_b, Ic, Ic_inv, grasp, W)
+        tb[k] = (time.perf_counter() - t0) / batch
+    return {"rk4_step_us": _median_spread(ts * 1e6), "batched_rk4_us_per_body": _median_spread(tb * 1e6), "batch": batch}
 
 
 def bench_vmas(sizes: tuple, budget_s: float) -> dict:
@@ -426,6 +491,10 @@ def format_table(res: dict) -> str:
     row("PettingZoo step(), N=4 [us] (median)", ps["median"], "pettingzoo_step_us", f"p10 {ps['p10']:.1f}, p90 {ps['p90']:.1f}")
     peer = res["peers"]["numpy_rk4"]["rk4_step_us"]["median"]
     row("  numpy peer: one RK4 step, 4 wrenches [us]", peer, None, f"PettingZoo step / peer = {ps['median'] / peer:.2f}")
+    if "batched_rk4_us_per_body" in res["peers"]["numpy_rk4"]:
+        pb = res["peers"]["numpy_rk4"]["batched_rk4_us_per_body"]["median"]
+        row(f"  numpy peer, {res['peers']['numpy_rk4']['batch']} bodies per call [us per body-step]", pb, None,
+            f"= {1e6 / pb:,.0f} body-steps/s")
     for mode, data in res["batched"].items():
         if "skipped" in data:
             row(f"batched env ({mode})", data["skipped"])
