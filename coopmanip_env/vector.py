@@ -348,9 +348,10 @@ class BatchedCoopManip:
             # passed whole to each chunk (own copies): the zero noise row, the given reference, the scratch
             self._runner = ChunkRunner(_batch_step, self.num_envs, self.n_threads, shared=(14, 15, 22))
         op, a = arrays[0], arrays[10]
-        if not np.all(np.isfinite(a[op == _STEP])):  # refuse before any chunk steps
-            bad = np.argwhere(~np.isfinite(a) & (op == _STEP)[:, None, None])[0]
-            return -1 - (int(bad[0]) * self.n_agents + int(bad[1]))
+        if not np.isfinite(a).all():  # refuse before any chunk steps (actions of inactive copies do not count)
+            bad = np.argwhere(~np.isfinite(a) & (op == _STEP)[:, None, None])
+            if bad.shape[0]:
+                return -1 - (int(bad[0, 0]) * self.n_agents + int(bad[0, 1]))
         for status in self._runner(*arrays):
             if status < 0:  # cannot happen after the check above; kept as a guard
                 return status
