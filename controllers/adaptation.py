@@ -84,7 +84,9 @@ any ``dt``:
 Speed: every kernel has an allocation-free form ``_name_ws(..., out, work)`` writing into
 caller-provided arrays (``*_WORK`` scratch sizes below); the public function allocates its
 output and scratch and calls it, so both are the same code. The controllers' team steps pass
-one scratch buffer for the whole team.
+one scratch buffer for the whole team. Scratch matrices and vectors are
+:func:`coopmanip_env.so3.matrix_view` / ``vector_view`` views (no reshape, no reference
+counting; their ranges are the ``*_WORK`` sizes, not checked at run time).
 
 These safeguards act only at the discrete level; their effect on the Lyapunov function is
 O(overshoot), not exactly sign-definite when several faces are corrected at once.
@@ -104,7 +106,7 @@ from coopmanip_env.dynamics import (
     theta_from_pseudo_inertia,
     theta_from_pseudo_inertia_into,
 )
-from coopmanip_env.so3 import eigh4_inplace, mm, mm_into
+from coopmanip_env.so3 import eigh4_inplace, matrix_view, mm, mm_into, vector_view
 
 # The three constants below are compile-time constants of the kernels. They are deliberately not
 # default arguments: numba dispatches calls that omit default arguments through a slow Python
@@ -181,7 +183,7 @@ def _jbj(J: np.ndarray, B: np.ndarray) -> np.ndarray:
 #: between calls).
 NATURAL_VELOCITY_WORK = 64
 PROJECT_THETA_WORK = 84
-GEODESIC_FACTORS_WORK = 32 + 32
+GEODESIC_FACTORS_WORK = 32 + 36
 GEODESIC_EVAL_WORK = 20
 SPD_GEODESIC_STEP_WORK = 52 + 48
 THETA_STEP_WORK = 62 + 48
@@ -189,8 +191,9 @@ THETA_STEP_WORK = 62 + 48
 
 @njit_inline
 def _m4(work: np.ndarray, k: int) -> np.ndarray:
-    """The (4, 4) view of work[k : k + 16]."""
-    return work[k : k + 16].reshape((4, 4))
+    """The (4, 4) view of work[k : k + 16] (:func:`coopmanip_env.so3.matrix_view`: not range
+    checked, the ``*_WORK`` sizes guarantee it)."""
+    return matrix_view(work, k, 4, 4)
 
 
 @njit
@@ -244,13 +247,14 @@ def metric(theta: np.ndarray) -> np.ndarray:
 def _geodesic_prep_ws(theta: np.ndarray, theta_dot: np.ndarray, L: np.ndarray, M: np.ndarray, work: np.ndarray) -> float:
     """The geodesic ``J(s) = L expm(s M) L^T`` through J(theta) with tangent S = J(theta_dot):
     the Cholesky factor ``J = L L^T`` into L (4, 4) (lower triangular, upper part zero) and the
-    symmetric ``M = L^-1 S L^-T`` into M (4, 4). Returns ``||M||_F``. work: 32 entries.
+    symmetric ``M = L^-1 S L^-T`` into M (4, 4). Returns ``||M||_F``. work: 36 entries.
     Raises ValueError if J(theta) is not PD.
 
     Any factor ``J = L L^T`` gives the same curve as ``J^1/2 expm(s J^-1/2 S J^-1/2) J^1/2``
     (M is similar to ``J^-1/2 S J^-1/2``), so no eigendecomposition of J is needed.
     """
     J, S = _m4(work, 0), _m4(work, 16)
+    inv = vector_view(work, 32, 4)  # 1 / L_jj
     pseudo_inertia_into(theta, J)
     for i in range(4):
         for j in range(4):
@@ -263,11 +267,12 @@ def _geodesic_prep_ws(theta: np.ndarray, theta_dot: np.ndarray, L: np.ndarray, M
             raise ValueError("spd_geodesic_step: J(theta) is not positive definite")
         ljj = np.sqrt(dj)
         L[j, j] = ljj
+        inv[j] = 1.0 / ljj  # one division per pivot; the substitutions below multiply
         for i in range(j + 1, 4):
             acc = J[i, j]
             for k in range(j):
                 acc -= L[i, k] * L[j, k]
-            L[i, j] = acc / ljj
+            L[i, j] = acc * inv[j]
     pseudo_inertia_into(theta_dot, S)
     Y = J  # J is no longer needed: Y = L^-1 S (forward substitution, column by column)
     for c in range(4):
@@ -275,13 +280,13 @@ def _geodesic_prep_ws(theta: np.ndarray, theta_dot: np.ndarray, L: np.ndarray, M
             acc = S[i, c]
             for k in range(i):
                 acc -= L[i, k] * Y[k, c]
-            Y[i, c] = acc / L[i, i]
+            Y[i, c] = acc * inv[i]
     for c in range(4):  # M = L^-1 S L^-T = L^-1 Y^T (S symmetric): column c from row c of Y
         for i in range(4):
             acc = Y[c, i]
             for k in range(i):
                 acc -= L[i, k] * M[k, c]
-            M[i, c] = acc / L[i, i]
+            M[i, c] = acc * inv[i]
     fro = 0.0
     for i in range(4):
         fro += M[i, i] * M[i, i]
@@ -299,7 +304,7 @@ def _geodesic_eig_ws(L: np.ndarray, M: np.ndarray, F: np.ndarray, mu: np.ndarray
     (:func:`coopmanip_env.so3.eigh4_inplace`, M destroyed), ``J(s) = F diag(exp(s mu)) F^T``,
     ``F = L U``; mu are the eigenvalues of ``J^-1/2 S J^-1/2``. work: 24 entries."""
     U = _m4(work, 0)
-    eigh4_inplace(M, mu, U, work[16:24], True)
+    eigh4_inplace(M, mu, U, vector_view(work, 16, 8), True)
     for i in range(4):  # F = L U (L lower triangular)
         for j in range(4):
             acc = 0.0
@@ -314,8 +319,8 @@ def _geodesic_factors_ws(theta: np.ndarray, theta_dot: np.ndarray, F: np.ndarray
     J(theta) with tangent J(theta_dot) (:func:`_geodesic_prep_ws` then
     :func:`_geodesic_eig_ws`). work: :data:`GEODESIC_FACTORS_WORK`."""
     L, M = _m4(work, 0), _m4(work, 16)
-    _geodesic_prep_ws(theta, theta_dot, L, M, work[32:])
-    _geodesic_eig_ws(L, M, F, mu, work[32:])
+    _geodesic_prep_ws(theta, theta_dot, L, M, vector_view(work, 32, work.shape[0] - 32))
+    _geodesic_eig_ws(L, M, F, mu, vector_view(work, 32, work.shape[0] - 32))
 
 
 @njit
@@ -341,7 +346,7 @@ def _geodesic_eval_ws(F: np.ndarray, mu: np.ndarray, s: float, max_log_step: flo
     if abs(s) * mmax > max_log_step:
         s = np.copysign(max_log_step / mmax, s)
     J = _m4(work, 0)
-    e = work[16:20]
+    e = vector_view(work, 16, 4)
     hs = 0.5 * s
     for k in range(4):  # G = F diag(e): column k scaled by exp(s mu_k / 2)
         e[k] = np.exp(hs * mu[k])
@@ -394,27 +399,29 @@ def _geodesic_series_ws(theta: np.ndarray, L: np.ndarray, M: np.ndarray, s: floa
             break
         K += 1
     P, Q, T = _m4(work, 0), _m4(work, 16), _m4(work, 32)
-    # P <- I + A/K, then P <- I + (A P)/k for k = K-1 .. 2, then Q = A P = expm(A) - I
+    # P <- I + A/K, then P <- I + (A P)/k for k = K-1 .. 2, then Q = A P = expm(A) - I. Every
+    # iterate is a polynomial in the symmetric M, hence symmetric: only the upper triangle is
+    # computed (and mirrored), which also keeps the result exactly symmetric.
+    c = s / K
     for i in range(4):
-        for j in range(4):
-            P[i, j] = (s * M[i, j]) / K + (1.0 if i == j else 0.0)
+        for j in range(i, 4):
+            P[i, j] = P[j, i] = M[i, j] * c + (1.0 if i == j else 0.0)
     for k in range(K - 1, 0, -1):
+        c = s / k
         for i in range(4):
-            for j in range(4):
-                acc = 0.0
-                for l in range(4):
-                    acc += M[i, l] * P[l, j]
-                Q[i, j] = (s * acc) / k
+            for j in range(i, 4):
+                Q[i, j] = Q[j, i] = (M[i, 0] * P[0, j] + M[i, 1] * P[1, j] + M[i, 2] * P[2, j] + M[i, 3] * P[3, j]) * c
         if k == 1:
             break
         for i in range(4):
-            for j in range(4):
-                P[i, j] = Q[i, j] + (1.0 if i == j else 0.0)
+            for j in range(i, 4):
+                P[i, j] = P[j, i] = Q[i, j] + (1.0 if i == j else 0.0)
     if K == 1:
         for i in range(4):
             for j in range(4):
                 Q[i, j] = s * M[i, j]
-    # T = L Q (L lower triangular), then P = T L^T = L (expm(A) - I) L^T
+    # T = L Q (L lower triangular), then P = T L^T = L (expm(A) - I) L^T (symmetric: upper
+    # triangle, mirrored)
     for i in range(4):
         for j in range(4):
             acc = 0.0
@@ -422,12 +429,12 @@ def _geodesic_series_ws(theta: np.ndarray, L: np.ndarray, M: np.ndarray, s: floa
                 acc += L[i, k] * Q[k, j]
             T[i, j] = acc
     for i in range(4):
-        for j in range(4):
+        for j in range(i, 4):
             acc = 0.0
             for k in range(j + 1):
                 acc += T[i, k] * L[j, k]
-            P[i, j] = acc
-    d = work[32:42]  # T is no longer needed
+            P[i, j] = P[j, i] = acc
+    d = vector_view(work, 32, 10)  # T is no longer needed
     theta_from_pseudo_inertia_into(P, d)
     for k in range(10):
         out[k] = theta[k] + d[k]
@@ -438,8 +445,8 @@ def _spd_geodesic_step_ws(theta: np.ndarray, theta_dot: np.ndarray, dt: float, o
     """``out (10,) <- spd_geodesic_step(theta, theta_dot, dt)`` (out may alias theta);
     work: :data:`SPD_GEODESIC_STEP_WORK`."""
     L, M, F = _m4(work, 0), _m4(work, 16), _m4(work, 32)
-    mu = work[48:52]
-    rest = work[52:]
+    mu = vector_view(work, 48, 4)
+    rest = vector_view(work, 52, work.shape[0] - 52)
     norm_m = _geodesic_prep_ws(theta, theta_dot, L, M, rest)
     if abs(dt) * norm_m <= SERIES_MAX_NORM:
         _geodesic_series_ws(theta, L, M, dt, norm_m, out, rest)
@@ -556,8 +563,8 @@ def _project_theta_ws(
     for k in range(10):
         v[k] = tau_nat[k]
     J, B, JB, JBJ = _m4(work, 0), _m4(work, 16), _m4(work, 32), _m4(work, 48)
-    w = work[64:74]
-    e = work[74:84]
+    w = vector_view(work, 64, 10)
+    e = vector_view(work, 74, 10)
     have_J = False
     for k in range(10):
         if theta[k] > hi[k] and v[k] > 0.0:
@@ -771,9 +778,9 @@ def _theta_step_ws(
     """``out (10,) <- theta_step(theta, theta_dot, dt, lo, hi, eps)``; out may alias theta (theta
     is not read after out is first written). work: :data:`THETA_STEP_WORK`."""
     L, M, F = _m4(work, 0), _m4(work, 16), _m4(work, 32)
-    mu = work[48:52]
-    cand = work[52:62]
-    rest = work[62:]
+    mu = vector_view(work, 48, 4)
+    cand = vector_view(work, 52, 10)
+    rest = vector_view(work, 62, work.shape[0] - 62)
     norm_m = _geodesic_prep_ws(theta, theta_dot, L, M, rest)
     viol0 = _box_violation(theta, lo, hi, eps)
     # the full step: by the series when it is short (every ordinary step), else by eigen-factors

@@ -104,12 +104,19 @@ from controllers.adaptation import (
     project_diag1,
 )
 from controllers.base import Prior, ScriptedPolicy
-from controllers.signals import command_signals_tuple, measured_pose_views, stack_observations_into
+from controllers.signals import (
+    command_signals_tuple,
+    copy_observation_rows,
+    measured_pose_views,
+    observation_rows,
+    stack_observations_into,
+    unpack_observation,
+)
 from coopmanip_env._jit import njit
 from coopmanip_env.actuation import Y_r_T_into
 from coopmanip_env.dynamics import regressor_into
 from coopmanip_env.observation import OBS_DIM
-from coopmanip_env.so3 import mtv_into
+from coopmanip_env.so3 import matrix_view, mtv_into, row_view, vector_view
 
 __all__ = [
     "DIVERGENCE_REASONS", "GAINS_DIM", "STATE_DIM", "DirectAdaptiveController", "DirectAgent", "DirectGains",
@@ -256,11 +263,11 @@ def _direct_wrench_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, work: np.nd
     into work[12:72] (xdot_r, xddot_r in work[72:84]); no allocation."""
     R, v, w = measured_pose_views(obs)
     cs = command_signals_tuple(obs, g[G_KP], g[G_KS])  # xdot, xdot_r, xddot_r, p~, sigma~
-    F = work[0:6]
-    sv = work[6:12]
-    Y = work[12:72].reshape((6, 10))
-    xdot_r = work[72:78]
-    xddot_r = work[78:84]
+    F = vector_view(work, 0, 6)
+    sv = vector_view(work, 6, 6)
+    Y = matrix_view(work, 12, 6, 10)
+    xdot_r = vector_view(work, 72, 6)
+    xddot_r = vector_view(work, 78, 6)
     for k in range(6):
         xdot_r[k] = cs[6 + k]
         xddot_r[k] = cs[12 + k]
@@ -288,7 +295,8 @@ def direct_wrench(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> tuple:
     _check_agent(s, obs, g)
     work = np.empty(_WRENCH)
     _direct_wrench_ws(s, obs, g, work)
-    return work[0:6], work[6:12], work[12:72].reshape((6, 10)), measured_pose_views(obs)[0]
+    # R from unpack_observation: measured_pose_views' R must not outlive obs (matrix_view)
+    return work[0:6], work[6:12], work[12:72].reshape((6, 10)), unpack_observation(obs)[1]
 
 
 @njit
@@ -296,7 +304,7 @@ def _direct_command_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, out: np.nd
     """``out (6,) <- direct_command(s, obs, g)`` (no allocation); work: :data:`COMMAND_WORK`."""
     _direct_wrench_ws(s, obs, g, work)
     R = measured_pose_views(obs)[0]
-    F = work[0:6]
+    F = vector_view(work, 0, 6)
     # arm = R r^ (in the order of mv)
     a0 = 0.0 + R[0, 0] * s[10] + R[0, 1] * s[11] + R[0, 2] * s[12]
     a1 = 0.0 + R[1, 0] * s[10] + R[1, 1] * s[11] + R[1, 2] * s[12]
@@ -350,14 +358,14 @@ def _direct_rates_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, th_dot: np.n
     """:func:`direct_rates` into th_dot (10,), r_dot (3,); returns |s|. Uses work[0:_UPD_SCRATCH]."""
     _direct_wrench_ws(s, obs, g, work)
     R = measured_pose_views(obs)[0]
-    F = work[0:6]
-    sv = work[6:12]
-    Y = work[12:72].reshape((6, 10))
-    c = work[_WRENCH : _WRENCH + 10]
+    F = vector_view(work, 0, 6)
+    sv = vector_view(work, 6, 6)
+    Y = matrix_view(work, 12, 6, 10)
+    c = vector_view(work, _WRENCH, 10)
     mtv_into(Y, sv, c)
     for k in range(10):
         c[k] = -c[k]
-    _natural_velocity_ws(s[THETA], c, g[G_GAMMA], th_dot, work[_RATES_SCRATCH:])
+    _natural_velocity_ws(vector_view(s, 0, 10), c, g[G_GAMMA], th_dot, vector_view(work, _RATES_SCRATCH, work.shape[0] - _RATES_SCRATCH))
     Y_r_T_into(R, F, sv, r_dot)
     for k in range(3):
         r_dot[k] = g[G_GR0 + k] * r_dot[k]
@@ -387,10 +395,10 @@ def _direct_update_ws(
     if g[G_ADAPT] == 0.0:
         return 0
     o = _UPD_SCRATCH
-    th_dot, r_dot = work[o : o + 10], work[o + 10 : o + 13]
-    theta, r = work[o + 13 : o + 23], work[o + 23 : o + 26]
-    th_new, r_new = work[o + 26 : o + 36], work[o + 36 : o + 39]
-    scratch = work[o + 39 :]
+    th_dot, r_dot = vector_view(work, o, 10), vector_view(work, o + 10, 3)
+    theta, r = vector_view(work, o + 13, 10), vector_view(work, o + 23, 3)
+    th_new, r_new = vector_view(work, o + 26, 10), vector_view(work, o + 36, 3)
+    scratch = vector_view(work, o + 39, work.shape[0] - (o + 39))
     s_norm = _direct_rates_ws(s, obs_prev, g, th_dot, r_dot, work)
     if s_norm < g[G_DEAD]:
         return 0
@@ -400,8 +408,8 @@ def _direct_update_ws(
         theta[k] = s[k]
     for k in range(3):
         r[k] = s[10 + k]
-    tlo, thi, teps = lo[0:10], hi[0:10], eps[0:10]
-    rlo, rhi, reps = lo[10:13], hi[10:13], eps[10:13]
+    tlo, thi, teps = vector_view(lo, 0, 10), vector_view(hi, 0, 10), vector_view(eps, 0, 10)
+    rlo, rhi, reps = vector_view(lo, 10, 3), vector_view(hi, 10, 3), vector_view(eps, 10, 3)
     f = g[G_DIVF]
     if g[G_PROJ] != 0.0:
         # the box bounds the estimate whatever the rate; only shorten absurd rates (a step of more
@@ -483,13 +491,54 @@ def direct_team_step(
     new = 0
     for i in range(n):
         if started and frozen[i, 0] == 0:
-            code = _direct_update_ws(S[i], obs_prev[i], G[i], LO[i], HI[i], EPS[i], dt, work)
+            code = _direct_update_ws(row_view(S, i), row_view(obs_prev, i), row_view(G, i), row_view(LO, i), row_view(HI, i),
+                                     row_view(EPS, i), dt, work)
             if code != 0:
                 frozen[i, 0] = code
                 frozen[i, 1] = step
                 new += 1
-        _direct_command_ws(S[i], obs[i], G[i], u_cmd[i], work)
+        _direct_command_ws(row_view(S, i), row_view(obs, i), row_view(G, i), row_view(u_cmd, i), work)
     obs_prev[:, :] = obs
+    return new
+
+
+@njit
+def policy_layout(n: int) -> tuple:
+    """Offsets (float64 entries) of the arrays in the buffer of :func:`direct_policy_step` for n
+    agents: (S, obs, obs_prev, G, LO, HI, EPS, work, size). Entry 0 is the ``started`` flag
+    (0 or 1), entry 1 the period dt [s]."""
+    o_s = 2
+    o_obs = o_s + n * STATE_DIM
+    o_prev = o_obs + n * OBS_DIM
+    o_g = o_prev + n * OBS_DIM
+    o_lo = o_g + n * GAINS_DIM
+    o_hi = o_lo + n * STATE_DIM
+    o_eps = o_hi + n * STATE_DIM
+    o_work = o_eps + n * STATE_DIM
+    return o_s, o_obs, o_prev, o_g, o_lo, o_hi, o_eps, o_work, o_work + TEAM_WORK
+
+
+@njit
+def direct_policy_step(buf: np.ndarray, frozen: np.ndarray, rows: tuple, u_cmd: np.ndarray) -> int:
+    """:class:`DirectAdaptiveController`'s step: the rows (a tuple of the N agents' (OBS_DIM,)
+    observations, in agent order) are copied into the buffer's obs, then :func:`direct_team_step`
+    runs on the buffer's arrays (layout :func:`policy_layout`) with ``step = 0``; frozen (N, 2)
+    int and u_cmd (N, 6) as there. Why a buffer: one dispatch of four arguments instead of
+    thirteen plus a numpy copy of every row. Returns the team step's count of newly frozen
+    agents, or -(i + 1) if row i has the wrong shape (nothing done)."""
+    n = u_cmd.shape[0]
+    o_s, o_obs, o_prev, o_g, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
+    if buf.shape[0] != size or u_cmd.shape[1] != 6:
+        raise ValueError("direct_policy_step: buffer or u_cmd of the wrong size")
+    obs = matrix_view(buf, o_obs, n, OBS_DIM)
+    bad = copy_observation_rows(rows, obs)
+    if bad != 0:
+        return -bad
+    new = direct_team_step(matrix_view(buf, o_s, n, STATE_DIM), obs, matrix_view(buf, o_prev, n, OBS_DIM), buf[0] != 0.0, 0,
+                           matrix_view(buf, o_g, n, GAINS_DIM), matrix_view(buf, o_lo, n, STATE_DIM),
+                           matrix_view(buf, o_hi, n, STATE_DIM), matrix_view(buf, o_eps, n, STATE_DIM), buf[1], frozen, u_cmd,
+                           vector_view(buf, o_work, TEAM_WORK))
+    buf[0] = 1.0
     return new
 
 
@@ -601,17 +650,24 @@ class DirectAdaptiveController(ScriptedPolicy):
         if self._adapt:
             self.name = "direct" if self.gains.projection else "direct-noproj"
         n = len(self.agents)
-        self._S = np.zeros((n, STATE_DIM))
+        # every float array of the team step is a view of one buffer (layout policy_layout), so
+        # that the compiled step takes four arguments (direct_policy_step)
+        o_s, o_obs, o_prev, o_g, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
+        self._buf = buf = np.zeros(size)
+        buf[1] = self.dt
+        self._S = buf[o_s:o_obs].reshape((n, STATE_DIM))
         self.team = [DirectAgent(i, prior, self.gains, self.dt, adapt=self._adapt, state=self._S[i]) for i in range(n)]
-        self._G = np.stack([a.gains for a in self.team])
-        self._LO = np.stack([a.lo for a in self.team])
-        self._HI = np.stack([a.hi for a in self.team])
-        self._EPS = np.stack([a.eps for a in self.team])
-        self._obs = np.zeros((n, OBS_DIM))
-        self._obs_prev = np.zeros((n, OBS_DIM))
+        self._G = buf[o_g:o_lo].reshape((n, GAINS_DIM))
+        self._LO = buf[o_lo:o_hi].reshape((n, STATE_DIM))
+        self._HI = buf[o_hi:o_eps].reshape((n, STATE_DIM))
+        self._EPS = buf[o_eps:o_work].reshape((n, STATE_DIM))
+        for i, a in enumerate(self.team):
+            self._G[i], self._LO[i], self._HI[i], self._EPS[i] = a.gains, a.lo, a.hi, a.eps
+        self._obs = buf[o_obs:o_prev].reshape((n, OBS_DIM))
+        self._obs_prev = buf[o_prev:o_g].reshape((n, OBS_DIM))
         self._frozen = np.zeros((n, 2), dtype=np.int64)
         self._started = False
-        self._work = np.empty(TEAM_WORK)
+        self._work = buf[o_work:size]
 
     @property
     def diverged(self) -> bool:
@@ -631,14 +687,21 @@ class DirectAdaptiveController(ScriptedPolicy):
             agent.reset(o)
         self._frozen[:] = 0
         self._started = False
+        self._buf[0] = 0.0
 
     def __call__(self, observations: dict) -> dict:
-        """One compiled :func:`direct_team_step` (every agent's update and command); the agents'
+        """One compiled :func:`direct_policy_step` (every agent's update and command); the agents'
         divergence records are filled in when an update is rejected."""
-        obs = stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
         u = np.empty((len(self.team), 6))
-        new = direct_team_step(self._S, obs, self._obs_prev, self._started, 0, self._G, self._LO, self._HI, self._EPS,
-                               self.dt, self._frozen, u, self._work)
+        rows = observation_rows(observations, self.agents, type(self).__name__)
+        new = -1 if rows is None else direct_policy_step(self._buf, self._frozen, rows, u)
+        if new < 0:
+            # not float64 arrays (converted here) or a bad shape (the error names the agent)
+            stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
+            new = direct_team_step(self._S, self._obs, self._obs_prev, self._started, 0, self._G, self._LO, self._HI,
+                                   self._EPS, self.dt, self._frozen, u, self._work)
+            self._buf[0] = 1.0
+        obs = self._obs
         if new:
             for i, agent in enumerate(self.team):
                 if self._frozen[i, 0] != 0 and not agent.diverged:

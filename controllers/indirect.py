@@ -54,7 +54,13 @@ from controllers.adaptation import (
     project_diag1,
 )
 from controllers.base import Prior, ScriptedPolicy
-from controllers.signals import command_signals_tuple, measured_pose_views, stack_observations_into
+from controllers.signals import (
+    command_signals_tuple,
+    copy_observation_rows,
+    measured_pose_views,
+    observation_rows,
+    stack_observations_into,
+)
 from coopmanip_env._jit import njit
 from coopmanip_env.actuation import Hbar, Hbar_mv_into, Hbar_solve_into, Y_rho_T_into, rho_from
 from coopmanip_env.dynamics import (
@@ -66,7 +72,7 @@ from coopmanip_env.dynamics import (
     regressor_into,
 )
 from coopmanip_env.observation import OBS, OBS_DIM
-from coopmanip_env.so3 import gauss_solve_into, mtv_into, mv, solve_small
+from coopmanip_env.so3 import gauss_solve_into, matrix_view, mtv_into, mv, row_view, solve_small, vector_view
 
 # ---- layout of an agent's state vector s (31,) -------------------------------------------
 XI = slice(0, 6)
@@ -169,13 +175,13 @@ def _observer_step_rate_ws(
     out: np.ndarray, work: np.ndarray,
 ) -> None:
     """``out (6,) <- observer_step_rate(...)`` (no allocation); work: :data:`OBSERVER_WORK`."""
-    theta = s[THETA]
-    C = work[0:36].reshape((6, 6))
-    B = work[36:78].reshape((6, 7))  # [C + K_obs | rhs], overwritten by M^-1 [C + K_obs | rhs]
-    rhs = work[78:84]
+    theta = vector_view(s, 6, 10)
+    C = matrix_view(work, 0, 6, 6)
+    B = matrix_view(work, 36, 6, 7)  # [C + K_obs | rhs], overwritten by M^-1 [C + K_obs | rhs]
+    rhs = vector_view(work, 78, 6)
     coriolis_matrix_into(R, v, w, theta, C)
     # rhs = Hbar u - C xi - K_obs (xi - alpha xdot), in the operation order of the array form
-    Hbar_mv_into(R, s[LAM], s[RHO], u, rhs)
+    Hbar_mv_into(R, vector_view(s, 16, 6), vector_view(s, 22, 9), u, rhs)
     alpha = g[G_ALPHA]
     for i in range(6):
         cx = 0.0
@@ -201,8 +207,8 @@ def _observer_step_rate_ws(
             out[i] = B[i, 6]
         return
     # stiff (rare): linearly implicit Euler, (M + dt (C + K_obs)) rate = rhs, by elimination
-    M = work[84:120].reshape((6, 6))
-    X = work[36:42].reshape((6, 1))
+    M = matrix_view(work, 84, 6, 6)
+    X = matrix_view(work, 36, 6, 1)
     mass_matrix_into(R, theta, M)
     for i in range(6):
         for j in range(6):
@@ -249,16 +255,16 @@ def _indirect_update_ws(
 ) -> None:
     """:func:`indirect_update` without allocation; work: :data:`UPDATE_WORK` (shapes not checked)."""
     R, v, w = measured_pose_views(obs_prev)
-    xdot = work[0:6]
-    xi = work[6:12]
-    xi_dot = work[12:18]
-    xi_err = work[18:24]
-    b = work[24:34]
-    nat = work[34:44]
-    th_dot = work[44:54]
-    Y = work[54:114].reshape((6, 10))
-    yr = work[114:123]
-    scratch = work[_UPD_SCRATCH:]
+    xdot = vector_view(work, 0, 6)
+    xi = vector_view(work, 6, 6)
+    xi_dot = vector_view(work, 12, 6)
+    xi_err = vector_view(work, 18, 6)
+    b = vector_view(work, 24, 10)
+    nat = vector_view(work, 34, 10)
+    th_dot = vector_view(work, 44, 10)
+    Y = matrix_view(work, 54, 6, 10)
+    yr = vector_view(work, 114, 9)
+    scratch = vector_view(work, _UPD_SCRATCH, work.shape[0] - _UPD_SCRATCH)
     for k in range(3):
         xdot[k] = v[k]
         xdot[3 + k] = w[k]
@@ -271,8 +277,8 @@ def _indirect_update_ws(
     # step writes s[THETA] in place (theta_step reads theta only before its first write)
     regressor_into(R, v, w, xi_dot, xi, Y)
     mtv_into(Y, xi_err, b)
-    theta = s[THETA]
-    tlo, thi, teps = lo[0:10], hi[0:10], eps[0:10]
+    theta = vector_view(s, 6, 10)
+    tlo, thi, teps = vector_view(lo, 0, 10), vector_view(hi, 0, 10), vector_view(eps, 0, 10)
     _natural_velocity_ws(theta, b, g[G_GAMMA], nat, scratch)
     _project_theta_ws(theta, nat, tlo, thi, teps, th_dot, scratch)
     _theta_step_ws(theta, th_dot, dt, tlo, thi, teps, theta, scratch)
@@ -313,12 +319,12 @@ def _indirect_command_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, out: np.
     """``out (6,) <- indirect_command(s, obs, g)`` (no allocation); work: :data:`COMMAND_WORK`."""
     R, v, w = measured_pose_views(obs)
     cs = command_signals_tuple(obs, g[G_KP], g[G_KS])  # xdot, xdot_cmd, xddot_cmd, p~, sigma~
-    theta = s[THETA]
-    M = work[0:36].reshape((6, 6))
-    C = work[36:72].reshape((6, 6))
-    a = work[72:78]
-    y = work[78:84]
-    sig = work[84:102]
+    theta = vector_view(s, 6, 10)
+    M = matrix_view(work, 0, 6, 6)
+    C = matrix_view(work, 36, 6, 6)
+    a = vector_view(work, 72, 6)
+    y = vector_view(work, 78, 6)
+    sig = vector_view(work, 84, 18)
     for k in range(18):
         sig[k] = cs[k]
     mass_matrix_into(R, theta, M)
@@ -335,7 +341,7 @@ def _indirect_command_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, out: np.
             cx += C[i, l] * s[l]
             ma += M[i, l] * a[l]
         y[i] = (cx + g[G_KOBS0 + i] * (s[i] - alpha * sig[i])) + ma
-    Hbar_solve_into(R, s[LAM], s[RHO], y, out)
+    Hbar_solve_into(R, vector_view(s, 16, 6), vector_view(s, 22, 9), y, out)
 
 
 @njit
@@ -372,7 +378,8 @@ def indirect_team_step(
         raise ValueError("indirect_team_step: inconsistent shapes")
     if started:
         for i in range(n):
-            _indirect_update_ws(S[i], obs_prev[i], obs[i, _U : _U + 6], xi_sum, G[i], LO[i], HI[i], EPS[i], dt, work)
+            _indirect_update_ws(row_view(S, i), row_view(obs_prev, i), vector_view(row_view(obs, i), _U, 6), xi_sum, row_view(G, i),
+                                row_view(LO, i), row_view(HI, i), row_view(EPS, i), dt, work)
         # the leader: xi = sum_i xi_i, summed in agent order (as np.sum over the messages)
         for k in range(6):
             xi_sum[k] = 0.0
@@ -385,8 +392,51 @@ def indirect_team_step(
     for k in range(6):
         broadcast[k] = xi_sum[k]
     for i in range(n):
-        _indirect_command_ws(S[i], obs[i], G[i], u_cmd[i], work)
+        _indirect_command_ws(row_view(S, i), row_view(obs, i), row_view(G, i), row_view(u_cmd, i), work)
     obs_prev[:, :] = obs
+
+
+@njit
+def policy_layout(n: int) -> tuple:
+    """Offsets (float64 entries) of the arrays in the buffer of :func:`indirect_policy_step` for
+    n agents: (S, obs, obs_prev, xi_sum, messages, broadcast, G, LO, HI, EPS, work, size).
+    Entry 0 is the ``started`` flag (0 or 1), entry 1 the period dt [s]."""
+    o_s = 2
+    o_obs = o_s + n * STATE_DIM
+    o_prev = o_obs + n * OBS_DIM
+    o_xi = o_prev + n * OBS_DIM
+    o_msg = o_xi + 6
+    o_bc = o_msg + 6 * n
+    o_g = o_bc + 6
+    o_lo = o_g + n * GAINS_DIM
+    o_hi = o_lo + 25 * n
+    o_eps = o_hi + 25 * n
+    o_work = o_eps + 25 * n
+    return o_s, o_obs, o_prev, o_xi, o_msg, o_bc, o_g, o_lo, o_hi, o_eps, o_work, o_work + TEAM_WORK
+
+
+@njit
+def indirect_policy_step(buf: np.ndarray, rows: tuple, u_cmd: np.ndarray) -> int:
+    """:class:`IndirectAdaptiveController`'s step with the ideal leader: the rows (a tuple of the
+    N agents' (OBS_DIM,) observations, in agent order) are copied into the buffer's obs, then
+    :func:`indirect_team_step` runs on the buffer's arrays (layout :func:`policy_layout`);
+    u_cmd (N, 6): out. Why a buffer: one dispatch of three arguments instead of fourteen plus a
+    numpy copy of every row (~3 us of Python glue per step). Returns 0, or i + 1 if row i has
+    the wrong shape (nothing done)."""
+    n = u_cmd.shape[0]
+    o_s, o_obs, o_prev, o_xi, o_msg, o_bc, o_g, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
+    if buf.shape[0] != size or u_cmd.shape[1] != 6:
+        raise ValueError("indirect_policy_step: buffer or u_cmd of the wrong size")
+    obs = matrix_view(buf, o_obs, n, OBS_DIM)
+    bad = copy_observation_rows(rows, obs)
+    if bad != 0:
+        return bad
+    indirect_team_step(matrix_view(buf, o_s, n, STATE_DIM), obs, matrix_view(buf, o_prev, n, OBS_DIM), buf[0] != 0.0,
+                       vector_view(buf, o_xi, 6), matrix_view(buf, o_msg, n, 6), vector_view(buf, o_bc, 6),
+                       matrix_view(buf, o_g, n, GAINS_DIM), matrix_view(buf, o_lo, n, 25), matrix_view(buf, o_hi, n, 25),
+                       matrix_view(buf, o_eps, n, 25), buf[1], u_cmd, vector_view(buf, o_work, TEAM_WORK))
+    buf[0] = 1.0
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -514,8 +564,10 @@ class IndirectAgent:
 class IndirectAdaptiveController(ScriptedPolicy):
     """The paper's distributed indirect adaptive controller over the PettingZoo dicts.
 
-    With the ideal leader (``channel=None``) one call is one compiled :func:`indirect_team_step`
-    (every agent's update, the leader's sum, every agent's command); with a ``channel`` the
+    With the ideal leader (``channel=None``) one call is one compiled :func:`indirect_policy_step`
+    (the observation rows copied into the controller's buffer, then :func:`indirect_team_step`:
+    every agent's update, the leader's sum, every agent's command; every array of the
+    controller is a view of that one buffer); with a ``channel`` the
     agents and the :class:`Leader` exchange their messages in Python, so delays or drops can be
     modelled. Both run the same kernels; ``team[i].s`` are rows of one (N, 31) array.
     """
@@ -526,46 +578,62 @@ class IndirectAdaptiveController(ScriptedPolicy):
         super().__init__(agents, dt, prior)
         self.gains = gains if gains is not None else IndirectGains()
         n = len(self.agents)
-        self._S = np.zeros((n, STATE_DIM))
+        # every array of the team step is a view of one buffer (layout policy_layout), so that the
+        # compiled step takes three arguments (indirect_policy_step)
+        o_s, o_obs, o_prev, o_xi, o_msg, o_bc, o_g, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
+        self._buf = buf = np.zeros(size)
+        buf[1] = self.dt
+        self._S = buf[o_s:o_obs].reshape((n, STATE_DIM))
         self.team = [IndirectAgent(i, prior, self.gains, self.dt, state=self._S[i]) for i in range(n)]
         self.leader = Leader(n, channel)
-        self._xi_sum = np.zeros(6)
-        self._G = np.stack([a.gains for a in self.team])
-        self._LO = np.stack([a.lo for a in self.team])
-        self._HI = np.stack([a.hi for a in self.team])
-        self._EPS = np.stack([a.eps for a in self.team])
-        self._obs = np.zeros((n, OBS_DIM))
-        self._obs_prev = np.zeros((n, OBS_DIM))
+        self.leader._messages = buf[o_msg:o_bc].reshape((n, 6))
+        self.leader._broadcast = buf[o_bc:o_g]
+        self._xi_sum = buf[o_xi:o_msg]
+        self._G = buf[o_g:o_lo].reshape((n, GAINS_DIM))
+        self._LO = buf[o_lo:o_hi].reshape((n, 25))
+        self._HI = buf[o_hi:o_eps].reshape((n, 25))
+        self._EPS = buf[o_eps:o_work].reshape((n, 25))
+        for i, a in enumerate(self.team):
+            self._G[i], self._LO[i], self._HI[i], self._EPS[i] = a.gains, a.lo, a.hi, a.eps
+        self._obs = buf[o_obs:o_prev].reshape((n, OBS_DIM))
+        self._obs_prev = buf[o_prev:o_xi].reshape((n, OBS_DIM))
         self._started = False
-        self._work = np.empty(TEAM_WORK)
+        self._work = buf[o_work:size]
 
     def reset(self, observations: dict, infos: dict | None = None) -> None:
         obs = self._stack(observations)
         for agent, o in zip(self.team, obs):
             agent.reset(o)
         self._started = False
-        self._xi_sum = self.leader.broadcast([a.message() for a in self.team])
+        self._buf[0] = 0.0
+        self._xi_sum[:] = self.leader.broadcast([a.message() for a in self.team])
 
     def __call__(self, observations: dict) -> dict:
-        obs = stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
         if self.leader.channel is None:
             u = np.empty((len(self.team), 6))
-            leader = self.leader
-            indirect_team_step(self._S, obs, self._obs_prev, self._started, self._xi_sum, leader._messages, leader._broadcast,
-                               self._G, self._LO, self._HI, self._EPS, self.dt, u, self._work)
-            leader._have_messages = True
+            rows = observation_rows(observations, self.agents, type(self).__name__)
+            if rows is None or indirect_policy_step(self._buf, rows, u) != 0:
+                # not float64 arrays (converted here) or a bad shape (the error names the agent)
+                obs = stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
+                leader = self.leader
+                indirect_team_step(self._S, obs, self._obs_prev, self._started, self._xi_sum, leader._messages,
+                                   leader._broadcast, self._G, self._LO, self._HI, self._EPS, self.dt, u, self._work)
+                self._buf[0] = 1.0
+            self.leader._have_messages = True
             if not self._started:
                 self._started = True
                 self._point_agents_at_obs_prev()
             return dict(zip(self.agents, u))
+        obs = stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
         # a user channel: the per-agent path through the Leader (same kernels); each agent's
         # previous observation is its row of the team's buffer
         for agent, o in zip(self.team, obs):
             agent.update(o, self._xi_sum)
-        self._xi_sum = self.leader.broadcast([a.message() for a in self.team])
+        self._xi_sum[:] = self.leader.broadcast([a.message() for a in self.team])
         out = {name: agent.command(o) for name, agent, o in zip(self.agents, self.team, obs)}
         self._obs_prev[:] = obs
         self._started = True
+        self._buf[0] = 1.0
         self._point_agents_at_obs_prev()
         return out
 

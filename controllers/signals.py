@@ -12,11 +12,12 @@ with p~ = p - p_ref, R~ = R R_ref^T, sigma~ = MRP(R~), v~ = v - v_ref, w~ = w - 
 from __future__ import annotations
 
 import numpy as np
+from numba import literal_unroll
 
 from coopmanip_env._jit import njit, njit_inline
 from coopmanip_env.observation import OBS
 from coopmanip_env.plant import tracking_errors9
-from coopmanip_env.so3 import mm9, skew9, t9
+from coopmanip_env.so3 import matrix_view, mm9, skew9, t9, vector_view
 
 _S = OBS.slices
 _P, _R, _V, _W = _S["p"].start, _S["R"].start, _S["v"].start, _S["w"].start
@@ -38,11 +39,50 @@ def stack_observations_into(observations: dict, agents: list, out: np.ndarray, w
     return out
 
 
+_F64 = np.dtype(np.float64)
+
+
+def observation_rows(observations: dict, agents: list, who: str) -> tuple | None:
+    """``tuple(observations[a] for a in agents)`` for a compiled team step that copies the rows
+    itself (cheaper than :func:`stack_observations_into`'s numpy row assignments), or None if
+    one of them is not a 1-D float64 ndarray (then stack them, which converts or explains).
+    ValueError naming a missing agent. The shapes are checked by the compiled step."""
+    try:
+        rows = tuple([observations[a] for a in agents])
+    except KeyError as exc:
+        raise ValueError(f"{who}: observation of {exc.args[0]} is missing; expected {agents}") from None
+    for o in rows:
+        if type(o) is not np.ndarray or o.dtype is not _F64 or o.ndim != 1:
+            return None
+    return rows
+
+
+@njit
+def copy_observation_rows(rows: tuple, obs: np.ndarray) -> int:
+    """Copy the (OBS_DIM,) arrays of the tuple ``rows`` (any layouts) into the rows of ``obs``
+    (N, OBS_DIM); nothing is written unless every shape is right. Returns 0, or i + 1 for the
+    first row i of the wrong shape (or the wrong count)."""
+    i = 0
+    for row in literal_unroll(rows):
+        if i >= obs.shape[0] or row.shape[0] != obs.shape[1]:
+            return i + 1
+        i += 1
+    if i != obs.shape[0]:
+        return i + 1
+    j = 0
+    for o in literal_unroll(rows):
+        for k in range(obs.shape[1]):
+            obs[j, k] = o[k]
+        j += 1
+    return 0
+
+
 @njit_inline
 def measured_pose_views(o: np.ndarray) -> tuple:
     """(R (3, 3), v (3,), w (3,)) views of one observation (the hot kernels' subset of
-    :func:`unpack_observation`)."""
-    return o[_R : _R + 9].reshape((3, 3)), o[_V : _V + 3], o[_W : _W + 3]
+    :func:`unpack_observation`; :func:`coopmanip_env.so3.matrix_view` / ``vector_view``, so they
+    must not outlive o, e.g. be returned to Python)."""
+    return matrix_view(o, _R, 3, 3), vector_view(o, _V, 3), vector_view(o, _W, 3)
 
 
 @njit

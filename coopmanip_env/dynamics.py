@@ -306,11 +306,13 @@ def _inertia_action_column(al0: float, al1: float, al2: float, k: int) -> tuple:
 @njit
 def regressor_into(R: np.ndarray, v: np.ndarray, w: np.ndarray, a: np.ndarray, b: np.ndarray, Y: np.ndarray) -> None:
     """``Y <- regressor(R, v, w, a, b)`` (6, 10), preallocated (no allocation)."""
-    for i in range(6):
-        for k in range(10):
-            Y[i, k] = 0.0
+    # only the structural zeros are cleared (the mass column's torque rows, the inertia
+    # columns' force rows); every other entry is written below
     for i in range(3):
         Y[i, 0] = a[i]
+        Y[3 + i, 0] = 0.0
+        for k in range(4, 10):
+            Y[i, k] = 0.0
     w0, w1, w2 = w[0], w[1], w[2]
     for j in range(3):
         c0, c1, c2 = R[0, j], R[1, j], R[2, j]
