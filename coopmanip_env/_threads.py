@@ -41,15 +41,19 @@ class ChunkRunner:
     fresh copy per chunk, so no two threads hold the same array object); other arguments
     (scalars) are passed as they are. Returns the kernels' results in chunk order.
 
+    ``min_chunk``: fewest items per thread; fewer threads are used for small batches, where
+    handing work to a thread costs more than it saves (measured for the batched environment:
+    2 threads are slower than 1 below a few hundred copies).
+
     The worker threads start on the first call; :meth:`close` stops them (a later call starts
     them again).
     """
 
-    def __init__(self, kernel: Callable, n_items: int, n_threads: int, shared: Sequence[int] = ()) -> None:
+    def __init__(self, kernel: Callable, n_items: int, n_threads: int, shared: Sequence[int] = (), min_chunk: int = 1) -> None:
         if n_threads < 1:
             raise ValueError(f"n_threads must be >= 1, got {n_threads}")
         self.kernel = kernel
-        self.n_threads = min(int(n_threads), max(1, int(n_items)))
+        self.n_threads = max(1, min(int(n_threads), int(n_items) // max(1, int(min_chunk))))
         self.shared = frozenset(shared)
         bounds = np.linspace(0, n_items, self.n_threads + 1).astype(int)
         self.chunks = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]

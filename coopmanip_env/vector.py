@@ -72,6 +72,10 @@ __all__ = ["BatchedCoopManip", "CoopManipVectorEnv", "make_sb3_vec_env", "NOISE_
 #: Rows of noise drawn per generator call (as :meth:`CoopManipEnv._noise`).
 NOISE_BLOCK = 256
 
+#: Fewest copies per thread with ``parallel``: smaller batches use fewer threads (measured on
+#: 2 cores: 2 threads are slower than 1 at B = 64 and faster from B ~ 512).
+MIN_COPIES_PER_THREAD = 256
+
 #: op codes of the batch kernel
 _SKIP, _STEP = 0, 1
 
@@ -328,7 +332,7 @@ class BatchedCoopManip:
         arrays = (op, self.params, self.x, self.lam, self.next_fault, self.fault_times, self.fault_agents, self.fault_lams,
                   self.k, self.max_steps, a, self._noise, self._noise_pos, self._noisy, self._zero, self._ref_given,
                   self._wrenches, obs, self._diag, rewards, self.codes, truncated, self._work)
-        if self.n_threads == 1:
+        if self.n_threads == 1 or self.num_envs < 2 * MIN_COPIES_PER_THREAD:
             status = _batch_step(*arrays)
         else:
             status = self._step_threads(arrays)
@@ -346,7 +350,7 @@ class BatchedCoopManip:
         """The batch kernel on ``n_threads`` contiguous chunks of copies, one thread each."""
         if self._runner is None:
             # passed whole to each chunk (own copies): the zero noise row, the given reference, the scratch
-            self._runner = ChunkRunner(_batch_step, self.num_envs, self.n_threads, shared=(14, 15, 22))
+            self._runner = ChunkRunner(_batch_step, self.num_envs, self.n_threads, shared=(14, 15, 22), min_chunk=MIN_COPIES_PER_THREAD)
         op, a = arrays[0], arrays[10]
         if not np.isfinite(a).all():  # refuse before any chunk steps (actions of inactive copies do not count)
             bad = np.argwhere(~np.isfinite(a) & (op == _STEP)[:, None, None])

@@ -37,3 +37,4 @@ def test_chunks_cover_every_item_once_and_write_in_place():
     np.testing.assert_array_equal(out, 2.0 * x + 0.5)
     runner.close()
     assert ChunkRunner(_cumulate, 2, 8).n_threads == 2  # never more threads than items
+    assert ChunkRunner(_cumulate, 100, 4, min_chunk=40).n_threads == 2  # small batches: fewer threads

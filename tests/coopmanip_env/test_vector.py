@@ -150,7 +150,10 @@ def test_normalized_actions_are_clipped_and_scaled_as_in_the_environment():
 
 
 @pytest.mark.slow
-def test_parallel_kernel_gives_the_same_results():
+def test_parallel_kernel_gives_the_same_results(monkeypatch):
+    import coopmanip_env.vector as vector
+
+    monkeypatch.setattr(vector, "MIN_COPIES_PER_THREAD", 1)  # threads even for 3 copies
     cfgs = _configs()
     a_rng, b_rng = np.random.default_rng(3), np.random.default_rng(3)
     serial = BatchedCoopManip(configs=cfgs)
