@@ -256,62 +256,14 @@ def eigvalsh4(A: np.ndarray) -> np.ndarray:
 
 
 @njit
-def lu_factor_into(A: np.ndarray, LU: np.ndarray, piv: np.ndarray) -> bool:
-    """LU factorisation with partial pivoting of a small square A (n, n) into LU (n, n) and the
-    row permutation piv (n,) int; False if A is singular (a zero pivot). No allocation."""
-    n = A.shape[0]
-    for i in range(n):
-        piv[i] = i
-        for j in range(n):
-            LU[i, j] = A[i, j]
-    for k in range(n):
-        p = k
-        big = abs(LU[k, k])
-        for i in range(k + 1, n):
-            if abs(LU[i, k]) > big:
-                big = abs(LU[i, k])
-                p = i
-        if big == 0.0:
-            return False
-        if p != k:
-            for j in range(n):
-                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
-            piv[k], piv[p] = piv[p], piv[k]
-        inv = 1.0 / LU[k, k]
-        for i in range(k + 1, n):
-            f = LU[i, k] * inv
-            LU[i, k] = f
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    LU[i, j] -= f * LU[k, j]
-    return True
-
-
-@njit
-def lu_solve_into(LU: np.ndarray, piv: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
-    """x (n,) <- A^-1 b from :func:`lu_factor_into` (x must not alias b)."""
-    n = LU.shape[0]
-    for i in range(n):
-        s = b[piv[i]]
-        for j in range(i):
-            s -= LU[i, j] * x[j]
-        x[i] = s
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for j in range(i + 1, n):
-            s -= LU[i, j] * x[j]
-        x[i] = s / LU[i, i]
-
-
-@njit
 def gauss_solve_into(A: np.ndarray, B: np.ndarray) -> bool:
     """Solve ``A X = B`` in place for a small square A (n, n) and several right-hand sides B
     (n, m): partial pivoting, A is overwritten by its LU factors and B by X. No allocation.
 
-    The arithmetic is exactly that of :func:`lu_factor_into` followed by :func:`lu_solve_into`
-    on each column (same pivots, same operation order: the elimination applied to B row by row
-    is the forward substitution), so both give bit-identical results; one pass serves all m
-    columns. Returns False (A, B partly overwritten) if A is singular (a zero pivot).
+    The elimination applied to B row by row is the forward substitution of an LU solve, so each
+    column gets exactly the arithmetic of "factor, then solve" (the one LU of this module; one
+    pass serves all m columns). Returns False (A, B partly overwritten) if A is singular (a
+    zero pivot).
     """
     n = A.shape[0]
     m = B.shape[1]
@@ -354,13 +306,13 @@ def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.linalg.solve(A, b)`` for a small square A (n, n) and b (n,) by LU with partial
     pivoting (no LAPACK call); raises ``np.linalg.LinAlgError`` if A is singular."""
     n = A.shape[0]
-    LU = np.empty((n, n))
-    piv = np.empty(n, dtype=np.int64)
-    if not lu_factor_into(A, LU, piv):
+    LU = A.copy()
+    x = np.empty((n, 1))
+    for i in range(n):
+        x[i, 0] = b[i]
+    if not gauss_solve_into(LU, x):
         raise np.linalg.LinAlgError("Matrix is singular.")
-    x = np.empty(n)
-    lu_solve_into(LU, piv, b, x)
-    return x
+    return x[:, 0].copy()
 
 
 @njit_inline
