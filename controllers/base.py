@@ -167,3 +167,25 @@ class ScriptedPolicy(ABC):
             return np.stack([np.asarray(observations[a], dtype=np.float64) for a in self.agents])
         except KeyError as exc:
             raise ValueError(f"{type(self).__name__}: observation of {exc.args[0]} is missing; expected {self.agents}") from None
+
+
+class TeamMember:
+    """One agent's part of a team controller whose state vector ``s`` is a row of the team's
+    (N, S) array (so one compiled team step updates every agent in place)."""
+
+    def _attach_state(self, state: np.ndarray | None, dim: int) -> None:
+        """Use ``state`` ((dim,) float64, typically a row of the team's array) or a new zero vector."""
+        if state is None:
+            state = np.zeros(dim)
+        elif state.shape != (dim,) or state.dtype != np.float64:
+            raise ValueError(f"{type(self).__name__}: state must be a ({dim},) float64 array")
+        self._s = state
+
+    @property
+    def s(self) -> np.ndarray:
+        """The whole state vector (a view into the team's array; assigning copies into it)."""
+        return self._s
+
+    @s.setter
+    def s(self, value: np.ndarray) -> None:
+        self._s[:] = value

@@ -103,7 +103,7 @@ from controllers.adaptation import (
     box_step1,
     project_diag1,
 )
-from controllers.base import Prior, ScriptedPolicy
+from controllers.base import Prior, ScriptedPolicy, TeamMember
 from controllers.signals import (
     command_signals_tuple,
     copy_observation_rows,
@@ -545,12 +545,12 @@ def direct_policy_step(buf: np.ndarray, frozen: np.ndarray, rows: tuple, u_cmd: 
 # ---------------------------------------------------------------------------------------------
 # Python shells
 # ---------------------------------------------------------------------------------------------
-class DirectAgent:
+class DirectAgent(TeamMember):
     """One robot's part of the direct controller: its estimates theta^_i and r^_i.
 
     ``adapt=False`` freezes the estimates at their initial values (the nominal controller).
-    ``state``: optional (13,) float64 array to hold ``s`` (the controller passes rows of its team
-    array, shared with its compiled team step).
+    ``state``: optional (13,) float64 array to hold ``s = [theta^_i, r^_i]`` (the controller
+    passes rows of its team array, shared with its compiled team step).
     """
 
     def __init__(self, index: int, prior: Prior, gains: DirectGains, dt: float, adapt: bool = True,
@@ -568,25 +568,12 @@ class DirectAgent:
         self.eps = np.concatenate([alpha * prior.theta_eps, np.full(3, gains.r_eps)])
         self._theta0 = alpha * np.asarray(prior.theta, dtype=float)
         self._r0 = r0.copy()
-        if state is None:
-            state = np.zeros(STATE_DIM)
-        elif state.shape != (STATE_DIM,) or state.dtype != np.float64:
-            raise ValueError(f"DirectAgent: state must be a ({STATE_DIM},) float64 array")
-        self._s = state
+        self._attach_state(state, STATE_DIM)
         self._obs_prev: np.ndarray | None = None
         self.diverged = False
         self.divergence_code = 0
         self.divergence_time: float | None = None
         self.divergence_reason: str | None = None
-
-    @property
-    def s(self) -> np.ndarray:
-        """The whole state (13,) = [theta^_i, r^_i] (a view; assigning copies into it)."""
-        return self._s
-
-    @s.setter
-    def s(self, value: np.ndarray) -> None:
-        self._s[:] = value
 
     @property
     def theta_hat(self) -> np.ndarray:

@@ -53,7 +53,7 @@ from controllers.adaptation import (
     box_step1,
     project_diag1,
 )
-from controllers.base import Prior, ScriptedPolicy
+from controllers.base import Prior, ScriptedPolicy, TeamMember
 from controllers.signals import (
     command_signals_tuple,
     copy_observation_rows,
@@ -481,11 +481,12 @@ class Leader:
         return self._broadcast.copy()
 
 
-class IndirectAgent:
+class IndirectAgent(TeamMember):
     """One robot's part of the controller: observer state xi_i and estimates theta^, lambda^, rho^.
 
-    ``state``: optional (31,) float64 array to hold ``s`` (the controller passes rows of its
-    team array so that its compiled team step and the agent objects share one state).
+    ``state``: optional (31,) float64 array to hold ``s = [xi, theta^, lambda^, rho^]`` (the
+    controller passes rows of its team array so that its compiled team step and the agent
+    objects share one state).
     """
 
     def __init__(self, index: int, prior: Prior, gains: IndirectGains, dt: float, state: np.ndarray | None = None) -> None:
@@ -504,21 +505,8 @@ class IndirectAgent:
         self.eps = np.concatenate([prior.theta_eps, np.full(6, gains.lambda_eps), np.full(9, gains.rho_eps)])
         self._theta0 = np.asarray(prior.theta, dtype=float).copy()
         self._r0 = r0.copy()
-        if state is None:
-            state = np.zeros(STATE_DIM)
-        elif state.shape != (STATE_DIM,) or state.dtype != np.float64:
-            raise ValueError(f"IndirectAgent: state must be a ({STATE_DIM},) float64 array")
-        self._s = state
+        self._attach_state(state, STATE_DIM)
         self._obs_prev: np.ndarray | None = None
-
-    @property
-    def s(self) -> np.ndarray:
-        """The whole state (31,) = [xi, theta^, lambda^, rho^] (a view; assigning copies into it)."""
-        return self._s
-
-    @s.setter
-    def s(self, value: np.ndarray) -> None:
-        self._s[:] = value
 
     # views on the state, named as in the paper
     @property

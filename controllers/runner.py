@@ -290,7 +290,7 @@ def simulate_batch(
     seeds: Sequence[int] = (0,),
     prior: Prior | None = None,
     gains: Any = None,
-    parallel: bool = False,
+    parallel: bool | int = False,
     **overrides: Any,
 ) -> list[RunResult]:
     """:func:`simulate` for every seed in one compiled call (a loop over the runs inside numba,

@@ -160,7 +160,7 @@ class BatchedCoopManip:
         *,
         configs: Sequence[ScenarioConfig] | None = None,
         max_cycles: int | None = None,
-        parallel: bool = False,
+        parallel: bool | int = False,
         **overrides: Any,
     ) -> None:
         cfgs = _as_configs(scenario, num_envs, configs, overrides)
@@ -448,7 +448,7 @@ class CoopManipVectorEnv(gymnasium.vector.VectorEnv):
         configs: Sequence[ScenarioConfig] | None = None,
         max_cycles: int | None = None,
         autoreset_mode: Any = gymnasium.vector.AutoresetMode.NEXT_STEP,
-        parallel: bool = False,
+        parallel: bool | int = False,
         **overrides: Any,
     ) -> None:
         self.core = BatchedCoopManip(scenario, num_envs, configs=configs, max_cycles=max_cycles, parallel=parallel, **overrides)
@@ -616,7 +616,7 @@ def _sb3_class():
 
 
 def make_sb3_vec_env(scenario: Any = "paper-1", num_envs: int | None = None, *, configs: Sequence[ScenarioConfig] | None = None,
-                     max_cycles: int | None = None, parallel: bool = False, obs_dtype: Any = np.float32, **overrides: Any):
+                     max_cycles: int | None = None, parallel: bool | int = False, obs_dtype: Any = np.float32, **overrides: Any):
     """An SB3 ``VecEnv`` over :class:`BatchedCoopManip` (SB3 is imported here, not at module import).
 
     ``make_sb3_vec_env("paper-1", 64, action_mode="normalized", max_cycles=500)``; see
