@@ -278,8 +278,9 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         return u
 
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
-        # This is the hot path of every user loop (~20 us in all, of which the compiled step is
-        # ~2 us): each line below is an allocation or a dict that the API requires; keep it so.
+        # The hot path of every user loop (~30 us in all, benchmarks/bench_step.py, of which the
+        # compiled step is ~2 us): the rest is the dicts and array views the API returns, so
+        # nothing else belongs here.
         u = self._validate(actions)
         n = self._n
         k = self._k
