@@ -568,10 +568,14 @@ def row_view(A: np.ndarray, i: int) -> np.ndarray:
 def _register_views() -> None:
     from numba.core import cgutils, types
     from numba.extending import intrinsic, overload
-    from numba.np.arrayobj import make_array, populate_array
+
+    try:
+        from numba.np.arrayobj import make_array, populate_array
+    except ImportError:  # a numba that moved these internals: ordinary slicing (same results, slower)
+        make_array = populate_array = None
 
     def _c_array(a, ndim):  # noqa: ANN001, ANN202
-        return isinstance(a, types.Array) and a.ndim == ndim and a.layout == "C"
+        return make_array is not None and isinstance(a, types.Array) and a.ndim == ndim and a.layout == "C"
 
     def _build(context, builder, aryty, ary_val, retty, off, shape, inner):  # noqa: ANN001, ANN202
         ary = make_array(aryty)(context, builder, ary_val)
