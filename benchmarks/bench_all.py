@@ -116,42 +116,42 @@ def _user_loop(ctrl_name: str, seed: int, duration: float) -> float:
     return time.perf_counter() - t0
 
 
+def _median_wall(run, reps: int) -> float:
+    """Median wall time [s] of ``run(rep)`` over rep = 0 .. reps - 1 (e.g. one seed each)."""
+    ts = []
+    for rep in range(reps):
+        t0 = time.perf_counter()
+        run(rep)
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def _rtf(sim_s: float, wall_s: float) -> dict:
+    return {"rtf": sim_s / wall_s, "sim_s": sim_s, "wall_s": wall_s}
+
+
 def bench_closed_loop(controllers: tuple, api_duration: float, compiled_duration: float, batch_seeds: int, parallel: bool) -> dict:
     from controllers import runner
+    from coopmanip_env._threads import thread_count
 
     out = {}
     for ctrl in controllers:
-        res = {}
         runner.simulate("paper-3", ctrl, seed=0, duration=0.5)  # compile / load
         runner.simulate_api("paper-3", ctrl, seed=0, duration=0.5)
-        ts = [_user_loop(ctrl, rep, api_duration) for rep in range(3)]
-        res["api"] = {"rtf": api_duration / float(np.median(ts)), "sim_s": api_duration, "wall_s": float(np.median(ts))}
-        ts = []
-        for rep in range(3):
-            t0 = time.perf_counter()
-            runner.simulate_api("paper-3", ctrl, seed=rep, duration=api_duration)
-            ts.append(time.perf_counter() - t0)
-        res["api_recorded"] = {"rtf": api_duration / float(np.median(ts)), "sim_s": api_duration, "wall_s": float(np.median(ts))}
-        ts = []
-        for rep in range(3):
-            t0 = time.perf_counter()
-            runner.simulate("paper-3", ctrl, seed=rep, duration=compiled_duration)
-            ts.append(time.perf_counter() - t0)
-        res["compiled"] = {"rtf": compiled_duration / float(np.median(ts)), "sim_s": compiled_duration, "wall_s": float(np.median(ts))}
-        if hasattr(runner, "simulate_batch"):
-            runner.simulate_batch("paper-3", ctrl, seeds=[0, 1], duration=0.5, parallel=parallel)
-            ts = []
-            for rep in range(2):
-                t0 = time.perf_counter()
-                runner.simulate_batch("paper-3", ctrl, seeds=list(range(batch_seeds)), duration=compiled_duration, parallel=parallel)
-                ts.append(time.perf_counter() - t0)
-            wall = float(np.median(ts))
-            cores = (os.cpu_count() or 1) if parallel else 1
-            rtf = batch_seeds * compiled_duration / wall
-            res["batch"] = {"rtf": rtf, "rtf_per_core": rtf / cores, "seeds": batch_seeds, "sim_s": compiled_duration,
-                            "wall_s": wall, "cores": cores}
-        else:
-            res["batch"] = {"skipped": "controllers.runner.simulate_batch not available"}
+        runner.simulate_batch("paper-3", ctrl, seeds=[0, 1], duration=0.5, parallel=parallel)
+        res = {
+            "api": _rtf(api_duration, float(np.median([_user_loop(ctrl, rep, api_duration) for rep in range(3)]))),
+            "api_recorded": _rtf(api_duration, _median_wall(
+                lambda rep: runner.simulate_api("paper-3", ctrl, seed=rep, duration=api_duration), 3)),
+            "compiled": _rtf(compiled_duration, _median_wall(
+                lambda rep: runner.simulate("paper-3", ctrl, seed=rep, duration=compiled_duration), 3)),
+        }
+        wall = _median_wall(lambda rep: runner.simulate_batch("paper-3", ctrl, seeds=list(range(batch_seeds)),
+                                                              duration=compiled_duration, parallel=parallel), 2)
+        cores = thread_count(parallel)
+        batch = _rtf(batch_seeds * compiled_duration, wall)
+        batch.update(rtf_per_core=batch["rtf"] / cores, seeds=batch_seeds, sim_s=compiled_duration, cores=cores)
+        res["batch"] = batch
         out[ctrl] = res
     return out
 
@@ -518,14 +518,10 @@ def format_table(res: dict) -> str:
             row(f"paper-3 {ctrl}: simulate_api [x real time]", d["api_recorded"]["rtf"], None, "the same loop + metrics and traces recorded")
         row(f"paper-3 {ctrl}: compiled simulate [x real time]", d["compiled"]["rtf"], None, f"{d['compiled']['sim_s']:.0f} s simulated")
         b = d["batch"]
-        if "skipped" in b:
-            row(f"paper-3 {ctrl}: simulate_batch", b["skipped"])
-        else:
-            row(f"paper-3 {ctrl}: simulate_batch per core [x real time]", b["rtf_per_core"],
-                "rtf_batch_per_core_indirect" if ctrl == "indirect" else None, f"{b['seeds']} seeds x {b['sim_s']:.0f} s, {b['cores']} core(s)")
+        row(f"paper-3 {ctrl}: simulate_batch per core [x real time]", b["rtf_per_core"],
+            "rtf_batch_per_core_indirect" if ctrl == "indirect" else None, f"{b['seeds']} seeds x {b['sim_s']:.0f} s, {b['cores']} core(s)")
     for ctrl, b in res.get("closed_loop_parallel_batch", {}).items():
-        if "skipped" not in b:
-            row(f"paper-3 {ctrl}: simulate_batch(parallel) [x real time]", b["rtf"], None, f"per core {b['rtf_per_core']:.0f}")
+        row(f"paper-3 {ctrl}: simulate_batch(parallel) [x real time]", b["rtf"], None, f"per core {b['rtf_per_core']:.0f}")
     ppo = res["ppo"]
     if "skipped" in ppo:
         row("SB3 PPO", ppo["skipped"])

@@ -151,7 +151,8 @@ def _run(
     return n_steps, 0
 
 
-def _batch_body(
+@njit
+def _batch(
     kind, params, x, lam, next_fault, fault_times, fault_agents, fault_lams, noise, obs0, S, G, LO, HI, EPS, frozen,
     out_perr, out_serr, out_cmd, out_wrench, out_state, steps, codes,
 ):
@@ -163,8 +164,6 @@ def _batch_body(
         steps[r] = st
         codes[r] = cd
 
-
-_batch = njit(_batch_body)
 
 
 #: Controllers by name: constructor from (env, prior, gains).

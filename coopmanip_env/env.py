@@ -289,11 +289,7 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         obs_arr = np.empty((n, OBS_DIM))
         wrenches = np.empty((4 * n, 6))  # rows: commanded, produced, delivered, dead zone (N each)
         diag = np.empty(DIAG_DIM)
-        if self._noisy and self._noise_pos < self._NOISE_BLOCK:  # inlined self._noise()
-            z = self._noise_buf[self._noise_pos]
-            self._noise_pos += 1
-        else:
-            z = self._noise()
+        z = self._noise()
         code, r = transition(self._params, self._x, self._lam, self._next_fault, self._fault_times, self._fault_agents,
                              self._fault_lams, k, u, z, ref_given, wrenches, obs_arr, diag)
         if code < 0:  # a non-finite action: nothing was changed; give the noise row back

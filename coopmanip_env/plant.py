@@ -171,10 +171,9 @@ DIAG_DIM = 9
 REF_DIM = 24
 
 
-@njit_inline
-def work_dim(n_agents: int) -> int:
-    """Length of the scratch vector of one step (:func:`transition_into`) (the same for any N)."""
-    return 13 + RK4_WORK + REF_DIM
+#: Length of the scratch vector of one step (:func:`transition_into`): next state (13),
+#: RK4 stages (RK4_WORK), reference (REF_DIM); the same for any number of agents.
+STEP_WORK = 13 + RK4_WORK + REF_DIM
 
 
 @njit
@@ -218,7 +217,7 @@ def env_step(
 ) -> int:
     """One environment step from t_k = k dt to t_{k+1} for the commands in rows 0..N-1 of ``wr``
     (4 N, 6), with the packed constants ``params`` (:func:`pack_params`), writing into
-    preallocated outputs (``work`` (>= :func:`work_dim` (N),) is scratch).
+    preallocated outputs (``work`` (>= :data:`STEP_WORK`,) is scratch).
 
     - Faults due at or before a time are applied to ``lam`` (N, 6) (in place; ``next_fault[0]``
       is the index of the next pending event; ``fault_times`` sorted, ``fault_agents`` int,
@@ -406,7 +405,7 @@ def transition_into(
     work: np.ndarray,
 ) -> tuple:
     """One control step of one environment (packed parameters ``params``, :func:`pack_params`),
-    with the scratch vector ``work`` (>= :func:`work_dim` (N),): no allocation, and inlined into
+    with the scratch vector ``work`` (>= :data:`STEP_WORK`,): no allocation, and inlined into
     its compiled callers (saves a call with 15 array arguments per copy and step).
 
     - ``u_in`` (N, 6): the actions. If a row is not finite, returns ``(-1 - i, 0.0)`` for the
@@ -454,4 +453,4 @@ def transition(
     environment calls :func:`transition_into` (same arithmetic) with per-copy scratch.
     """
     return transition_into(params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, u_in, z, ref_given,
-                           wrenches, obs_out, diag_out, np.empty(work_dim(u_in.shape[0])))
+                           wrenches, obs_out, diag_out, np.empty(STEP_WORK))

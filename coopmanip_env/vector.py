@@ -61,7 +61,7 @@ from coopmanip_env.dynamics import STATE_DIM
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.plant import (
     DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, _apply_faults, observe, pack_faults,
-    pack_params, param_dim, transition_into, work_dim,
+    STEP_WORK, pack_params, param_dim, transition_into,
 )
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, make_scenario
 from coopmanip_env.so3 import expm_so3, rot_to_quat
@@ -80,7 +80,8 @@ MIN_COPIES_PER_THREAD = 256
 _SKIP, _STEP = 0, 1
 
 
-def _batch_step_body(
+@njit
+def _batch_step(
     op, params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, max_steps, actions, noise, noise_pos, noisy,
     zero, ref_given, wrenches, obs, diag, rewards, codes, truncated, work,
 ):
@@ -110,8 +111,6 @@ def _batch_step_body(
         truncated[b] = code == 0 and k[b] >= max_steps[b]
     return 0
 
-
-_batch_step = njit(_batch_step_body)
 
 
 def _as_configs(scenario: Any, num_envs: int, configs: Sequence[ScenarioConfig] | None, overrides: dict) -> list[ScenarioConfig]:
@@ -215,7 +214,7 @@ class BatchedCoopManip:
         self._ref_given = np.zeros(REF_DIM)  # unused: the reference is the Lemniscate
         self._wrenches = np.zeros((B, 4 * n, 6))
         self._diag = np.zeros((B, DIAG_DIM))
-        self._work = np.zeros(work_dim(n))  # one step's scratch, reused copy after copy (one per thread)
+        self._work = np.zeros(STEP_WORK)  # one step's scratch, reused copy after copy (one per thread)
         self._op = np.zeros(B, dtype=np.int8)
         self._all = np.ones(B, dtype=np.int8)
         self.render_mode = None
