@@ -66,7 +66,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 import coopmanip_env
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.observation import OBS
-from coopmanip_env.plant import tracking_errors
+from coopmanip_env.compiled.plant import tracking_errors
 from coopmanip_env.scenario import ConfigError, FaultEvent, ScenarioConfig, make_scenario
 
 __all__ = [

@@ -10,13 +10,13 @@ that exposes only the public face.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import gymnasium
 import numpy as np
 
-from coopmanip_env.dynamics import is_physically_consistent, theta_from_physical
+from coopmanip_env.compiled.dynamics import is_physically_consistent, theta_from_physical
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.scenario import cube_inertia, grasp_points_on_faces
 

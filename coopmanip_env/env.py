@@ -10,15 +10,14 @@ import numpy as np
 from gymnasium.utils import EzPickle, seeding
 from pettingzoo import ParallelEnv
 
-from coopmanip_env.actuation import SATURATION_MODES
-from coopmanip_env.dynamics import STATE_DIM, com_form
-from coopmanip_env.observation import OBS, OBS_DIM
-from coopmanip_env.plant import (
-    DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, observe, pack_params, transition,
-)
+from coopmanip_env.compiled.actuation import SATURATION_MODES
+from coopmanip_env.compiled.dynamics import STATE_DIM, com_form
+from coopmanip_env.observation import OBS_DIM
+from coopmanip_env.compiled.plant import DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, observe, pack_params, transition
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, make_scenario
-from coopmanip_env.so3 import expm_so3, rot_to_quat
-from coopmanip_env.trajectory import Lemniscate, lemniscate_eval
+from coopmanip_env.compiled.rotations import expm_so3, rot_to_quat
+from coopmanip_env.trajectory import Lemniscate
+from coopmanip_env.compiled.trajectories import lemniscate_eval
 
 
 class EpisodeEndedError(RuntimeError):
@@ -409,6 +408,6 @@ def _norm3(a: np.ndarray) -> float:
 
 
 def _rot(x: np.ndarray) -> np.ndarray:
-    from coopmanip_env.so3 import quat_to_rot
+    from coopmanip_env.compiled.rotations import quat_to_rot
 
     return quat_to_rot(x[3:7])

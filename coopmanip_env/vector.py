@@ -55,17 +55,15 @@ import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
 
-from coopmanip_env._jit import njit
 from coopmanip_env._threads import ChunkRunner, thread_count
-from coopmanip_env.dynamics import STATE_DIM
+from coopmanip_env.compiled.dynamics import STATE_DIM
 from coopmanip_env.observation import OBS_DIM
-from coopmanip_env.plant import (
-    DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, _apply_faults, observe, pack_faults,
-    STEP_WORK, pack_params, param_dim, transition_into,
-)
+from coopmanip_env.compiled.plant import DIAG_DIM, NOISE_DIM, REF_DIM, TERM_NONFINITE, TERM_POSITION, _apply_faults, observe, pack_faults, STEP_WORK, pack_params, param_dim
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, make_scenario
-from coopmanip_env.so3 import expm_so3, rot_to_quat
-from coopmanip_env.trajectory import Lemniscate, lemniscate_eval
+from coopmanip_env.compiled.rotations import expm_so3, rot_to_quat
+from coopmanip_env.trajectory import Lemniscate
+from coopmanip_env.compiled.trajectories import lemniscate_eval
+from coopmanip_env.compiled.batch import (_STEP, _batch_step)
 
 __all__ = ["BatchedCoopManip", "CoopManipVectorEnv", "make_sb3_vec_env", "NOISE_BLOCK"]
 
@@ -75,42 +73,6 @@ NOISE_BLOCK = 256
 #: Fewest copies per thread with ``parallel``: smaller batches use fewer threads (measured on
 #: 2 cores: 2 threads are slower than 1 at B = 64 and faster from B ~ 512).
 MIN_COPIES_PER_THREAD = 256
-
-#: op codes of the batch kernel
-_SKIP, _STEP = 0, 1
-
-
-@njit
-def _batch_step(
-    op, params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, max_steps, actions, noise, noise_pos, noisy,
-    zero, ref_given, wrenches, obs, diag, rewards, codes, truncated, work,
-):
-    """Step every copy b with ``op[b] == 1`` (see :class:`BatchedCoopManip`); 0, or ``-1 - (b N + i)``
-    for the first non-finite action (copy b, agent i; nothing is stepped then)."""
-    B = op.shape[0]
-    n = actions.shape[1]
-    for b in range(B):
-        if op[b] == _STEP:
-            for i in range(n):
-                for j in range(6):
-                    if not np.isfinite(actions[b, i, j]):
-                        return -1 - (b * n + i)
-    for b in range(B):
-        if op[b] != _STEP:
-            continue
-        if noisy[b]:
-            z = noise[b, noise_pos[b]]
-            noise_pos[b] += 1
-        else:
-            z = zero
-        code, r = transition_into(params[b], x[b], lam[b], next_fault[b], fault_times[b], fault_agents[b], fault_lams[b],
-                                  k[b], actions[b], z, ref_given, wrenches[b], obs[b], diag[b], work)
-        k[b] += 1
-        rewards[b] = r
-        codes[b] = code
-        truncated[b] = code == 0 and k[b] >= max_steps[b]
-    return 0
-
 
 
 def _as_configs(scenario: Any, num_envs: int, configs: Sequence[ScenarioConfig] | None, overrides: dict) -> list[ScenarioConfig]:

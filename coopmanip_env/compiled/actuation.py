@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip_env._jit import njit, njit_inline
-from coopmanip_env.so3 import mm, mm9, mv, rot9, skew, skew9
+from coopmanip_env.compiled.jit import njit, njit_inline
+from coopmanip_env.compiled.linalg import mm, mm9, mv, rot9, skew
+from coopmanip_env.compiled.rotations import skew9
 
 #: Saturation readings, as integers for the compiled kernels.
 SATURATION_MODES = {"command": 0, "delivered": 1}

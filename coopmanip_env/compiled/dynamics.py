@@ -7,7 +7,7 @@ P. Inertial parameters in the order
     theta = [m, h_x, h_y, h_z, I_xx, I_yy, I_zz, I_xy, I_yz, I_zx]
 
 with ``h = m r_b`` (centre of mass seen from P, P coordinates, kg m) and ``I`` the inertia about
-P in P coordinates (kg m^2). All functions are pure and compiled (:mod:`coopmanip_env._jit`);
+P in P coordinates (kg m^2). All functions are pure and compiled (:mod:`coopmanip_env.compiled.jit`);
 the compiled function is the implementation that tests check against first principles.
 
 ``M(x, theta) xddot + C(x, xdot, theta) xdot = tau_p`` with (erratum 1 applied)
@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip_env._jit import njit, njit_inline
-from coopmanip_env.so3 import inv3, mm9, quat_to_rot9, rot9, skew9, t9
+from coopmanip_env.compiled.jit import njit, njit_inline
+from coopmanip_env.compiled.linalg import inv3, mm9, rot9, t9
+from coopmanip_env.compiled.rotations import quat_to_rot9, skew9
 
 #: Names of the entries of theta, in order.
 THETA_NAMES = ("m", "h_x", "h_y", "h_z", "I_xx", "I_yy", "I_zz", "I_xy", "I_yz", "I_zx")

@@ -20,18 +20,13 @@ import pathlib
 
 import numba
 
-_PACKAGES = ("coopmanip_env", "controllers")
-
-
 def _source_key() -> str:
-    root = pathlib.Path(__file__).resolve().parent.parent
+    """Hash of every module of this subpackage (all compiled code lives here)."""
+    root = pathlib.Path(__file__).resolve().parent
     h = hashlib.sha1()
-    for pkg in _PACKAGES:
-        for f in sorted((root / pkg).glob("*.py")):
-            text = f.read_bytes()
-            if b"@njit" in text:  # only the modules that hold compiled code
-                h.update(f.name.encode())
-                h.update(text)
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode())
+        h.update(f.read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -22,12 +22,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip_env._jit import njit, njit_inline
-from coopmanip_env.actuation import SATURATION_MODES, actuate1
-from coopmanip_env.dynamics import RK4_WORK, ZERO_LOAD, com_form, integrate_inplace, load_add
+from coopmanip_env.compiled.actuation import SATURATION_MODES, actuate1
+from coopmanip_env.compiled.dynamics import (
+    RK4_WORK,
+    ZERO_LOAD,
+    com_form,
+    integrate_inplace,
+    load_add,
+)
+from coopmanip_env.compiled.jit import njit, njit_inline
+from coopmanip_env.compiled.linalg import mm9, rot9, t9
+from coopmanip_env.compiled.rotations import mrp9, quat_exp4, quat_to_rot9
+from coopmanip_env.compiled.trajectories import lemniscate_into
 from coopmanip_env.observation import OBS_DIM
-from coopmanip_env.so3 import mm9, mrp9, quat_exp4, quat_to_rot9, rot9, t9
-from coopmanip_env.trajectory import Lemniscate, lemniscate_into
+from coopmanip_env.trajectory import Lemniscate
 
 #: Standard normal draws used by :func:`sense` per measurement.
 NOISE_DIM = 12

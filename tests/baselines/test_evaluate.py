@@ -12,7 +12,7 @@ pytest.importorskip("stable_baselines3")
 from baselines import cli  # noqa: E402
 from baselines.compare import compare  # noqa: E402
 from baselines.evaluate import RECORD_KEYS, SHIPPED_POLICY, RLPolicy, evaluate, load_policy, summarize  # noqa: E402
-from controllers.runner import RunResult  # noqa: E402
+from controllers.runner import RunResult
 
 RUNRESULT_KEYS = set(RunResult("s", "c", 0, {k: 0.0 for k in ("position_error_mm", "orientation_error", "orientation_error_1e3", "fuel_force", "fuel_torque", "max_position_error_mm", "duration")}, False, None, 0).record())
 

@@ -12,25 +12,14 @@ import numpy as np
 import pytest
 
 import coopmanip_env
-from controllers.adaptation import bregman_divergence
+from coopmanip_env.compiled.control.adaptation import bregman_divergence
 from controllers.base import Prior, default_prior
-from controllers.direct import (
-    DIVERGENCE_REASONS,
-    G_ADAPT,
-    R_HAT,
-    STATE_DIM,
-    THETA,
-    DirectAdaptiveController,
-    DirectAgent,
-    DirectGains,
-    direct_command,
-    direct_update,
-    direct_wrench,
-)
-from controllers.signals import command_signals
+from coopmanip_env.compiled.control.direct import DIVERGENCE_REASONS, G_ADAPT, R_HAT, STATE_DIM, THETA, direct_command, direct_update, direct_wrench
+from controllers.direct import DirectAdaptiveController, DirectAgent, DirectGains
+from coopmanip_env.compiled.control.signals import command_signals
 from coopmanip_env import FaultEvent
-from coopmanip_env.actuation import grasp_map
-from coopmanip_env.dynamics import mass_matrix, pseudo_inertia, regressor
+from coopmanip_env.compiled.actuation import grasp_map
+from coopmanip_env.compiled.dynamics import mass_matrix, pseudo_inertia, regressor
 from coopmanip_env.observation import OBS
 
 EARLY_FAULTS = (FaultEvent(10.0, 1, 0.3), FaultEvent(10.0, 3, (0.3, 0.5, 1, 0.3, 0.5, 1)))

@@ -25,26 +25,16 @@ import gymnasium
 import numpy as np
 import pytest
 
-from controllers.adaptation import bregman_divergence
+from coopmanip_env.compiled.control.adaptation import bregman_divergence
 from controllers.base import default_prior
-from controllers.indirect import (
-    EST,
-    LAM,
-    RHO,
-    THETA,
-    XI,
-    IndirectAdaptiveController,
-    IndirectGains,
-    Leader,
-    indirect_command,
-    indirect_update,
-)
+from coopmanip_env.compiled.control.indirect import EST, LAM, RHO, THETA, XI, indirect_command, indirect_update
+from controllers.indirect import IndirectAdaptiveController, IndirectGains, Leader
 from controllers.runner import _REASONS, make_controller, simulate, simulate_api
-from coopmanip_env.actuation import Hbar, grasp_map, rho_from
-from coopmanip_env.dynamics import PSEUDO_INERTIA_BASIS, coriolis_matrix, mass_matrix, regressor
+from coopmanip_env.compiled.actuation import Hbar, grasp_map, rho_from
+from coopmanip_env.compiled.dynamics import PSEUDO_INERTIA_BASIS, coriolis_matrix, mass_matrix, regressor
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.scenario import PAPER_FAULT_TIME, FaultEvent, make_scenario
-from coopmanip_env.so3 import quat_to_rot
+from coopmanip_env.compiled.rotations import quat_to_rot
 
 OFFSET = (0.05, 0.0, 0.0, 0.0, 0.0, 0.05)  # 5 cm and 0.05 rad off the reference at t = 0
 #: initial observer error given to every agent (Theorem 1 holds for any xi_i(0)); sum: 4x this.

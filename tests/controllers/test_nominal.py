@@ -6,7 +6,8 @@ import numpy as np
 
 import coopmanip_env
 from controllers.base import default_prior
-from controllers.direct import G_ADAPT, DirectAdaptiveController, DirectGains, direct_command, direct_update
+from coopmanip_env.compiled.control.direct import G_ADAPT, direct_command, direct_update
+from controllers.direct import DirectAdaptiveController, DirectGains
 from controllers.nominal import NominalController
 
 

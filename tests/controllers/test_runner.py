@@ -4,7 +4,7 @@
 ``simulate_api`` is ``env.step(policy(obs))`` in Python. They must be the same run, bit for bit.
 
 (Numba alone would not invalidate the cached ``_loop`` when a kernel it calls changes in another
-file; ``coopmanip_env._jit`` keys the whole cache by a hash of the sources, so that cannot happen.)
+file; ``coopmanip_env.compiled.jit`` keys the whole cache by a hash of the sources, so that cannot happen.)
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from coopmanip_env.actuation import SATURATION_MODES, Hbar, Hbar_solve, Y_r, Y_rho, actuate, grasp_map, rho_from
+from coopmanip_env.compiled.actuation import SATURATION_MODES, Hbar, Hbar_solve, Y_r, Y_rho, actuate, grasp_map, rho_from
 
 
 def sk(a):

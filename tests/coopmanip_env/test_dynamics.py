@@ -14,25 +14,7 @@ import pytest
 import scipy.linalg as sla
 from scipy.spatial.transform import Rotation
 
-from coopmanip_env.dynamics import (
-    PSEUDO_INERTIA_BASIS,
-    STATE_DIM,
-    com_form,
-    coriolis_matrix,
-    forward_dynamics,
-    inertia_matrix,
-    integrate,
-    is_physically_consistent,
-    mass_matrix,
-    physical_from_theta,
-    pseudo_inertia,
-    regressor,
-    rk4_step,
-    state_derivative,
-    theta_from_physical,
-    theta_from_pseudo_inertia,
-    total_wrench,
-)
+from coopmanip_env.compiled.dynamics import PSEUDO_INERTIA_BASIS, STATE_DIM, com_form, coriolis_matrix, forward_dynamics, inertia_matrix, integrate, is_physically_consistent, mass_matrix, physical_from_theta, pseudo_inertia, regressor, rk4_step, state_derivative, theta_from_physical, theta_from_pseudo_inertia, total_wrench
 
 
 # ----------------------------------------------------------------------------------------
@@ -433,7 +415,7 @@ def test_attitude_stays_on_SO3_over_a_million_steps():
     delivered = np.array([[0.0, 0.0, 0.0, 1e-3, -2e-3, 5e-4]])  # a small constant torque: keeps it spinning
     x = integrate(_tumble_start(), 1e4, 1_000_000, *body, grasp, delivered)
     R = rot_of(x)
-    from coopmanip_env.so3 import quat_to_rot
+    from coopmanip_env.compiled.rotations import quat_to_rot
 
     Rc = quat_to_rot(x[3:7])
     assert np.abs(Rc @ Rc.T - np.eye(3)).max() < 1e-12

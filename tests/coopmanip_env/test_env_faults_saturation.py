@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from coopmanip_env import coopmanip_v0
-from coopmanip_env.dynamics import com_form, integrate
+from coopmanip_env.compiled.dynamics import com_form, integrate
 from coopmanip_env.scenario import FaultEvent
 
 LAM_2 = np.full(6, 0.3)

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from coopmanip_env.dynamics import is_physically_consistent, physical_from_theta
+from coopmanip_env.compiled.dynamics import is_physically_consistent, physical_from_theta
 from coopmanip_env.scenario import PRESETS, ConfigError, FaultEvent, ScenarioConfig, grasp_points_on_faces, make_scenario
 from coopmanip_env.trajectory import Lemniscate
 

@@ -12,23 +12,8 @@ import pytest
 import scipy.linalg as sla
 from scipy.spatial.transform import Rotation
 
-from coopmanip_env.so3 import (
-    cross,
-    expm_so3,
-    inv3,
-    mm,
-    mrp_G,
-    mrp_to_rot,
-    mtv,
-    mv,
-    quat_exp,
-    quat_mul,
-    quat_to_rot,
-    rot_to_mrp,
-    rot_to_quat,
-    rot_z,
-    skew,
-)
+from coopmanip_env.compiled.linalg import cross, inv3, mm, mtv, mv, skew
+from coopmanip_env.compiled.rotations import expm_so3, mrp_G, mrp_to_rot, quat_exp, quat_mul, quat_to_rot, rot_to_mrp, rot_to_quat, rot_z
 
 
 def _skew_ref(a):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from coopmanip_env._jit import njit
+from coopmanip_env.compiled.jit import njit
 from coopmanip_env._threads import ChunkRunner, thread_count
 from coopmanip_env.scenario import ConfigError
 from coopmanip_env.vector import BatchedCoopManip

@@ -1,6 +1,6 @@
 """Adaptation machinery shared by the indirect (SPEC 5) and direct (SPEC 6) adaptive controllers.
 
-Everything on the hot path is compiled with :data:`coopmanip_env._jit.njit`; the compiled
+Everything on the hot path is compiled with :data:`coopmanip_env.compiled.jit.njit`; the compiled
 function is the implementation (tests check it against first principles). Arrays are float64.
 
 Inertial parameters (SPEC 1): ``theta = [m, h_x, h_y, h_z, I_xx, I_yy, I_zz, I_xy, I_yz, I_zx]``
@@ -98,15 +98,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coopmanip_env._jit import njit, njit_inline
-from coopmanip_env.dynamics import (
+from coopmanip_env.compiled.dynamics import (
     PSEUDO_INERTIA_BASIS,
     pseudo_inertia,
     pseudo_inertia_into,
     theta_from_pseudo_inertia,
     theta_from_pseudo_inertia_into,
 )
-from coopmanip_env.so3 import eigh4_inplace, matrix_view, mm, mm_into, vector_view
+from coopmanip_env.compiled.jit import njit, njit_inline
+from coopmanip_env.compiled.linalg import eigh4_inplace, mm, mm_into
+from coopmanip_env.compiled.views import matrix_view, vector_view
 
 # The three constants below are compile-time constants of the kernels. They are deliberately not
 # default arguments: numba dispatches calls that omit default arguments through a slow Python

@@ -14,10 +14,12 @@ from __future__ import annotations
 import numpy as np
 from numba import literal_unroll
 
-from coopmanip_env._jit import njit, njit_inline
+from coopmanip_env.compiled.jit import njit, njit_inline
+from coopmanip_env.compiled.linalg import mm9, t9
+from coopmanip_env.compiled.plant import tracking_errors9
+from coopmanip_env.compiled.rotations import skew9
+from coopmanip_env.compiled.views import matrix_view, vector_view
 from coopmanip_env.observation import OBS
-from coopmanip_env.plant import tracking_errors9
-from coopmanip_env.so3 import matrix_view, mm9, skew9, t9, vector_view
 
 _S = OBS.slices
 _P, _R, _V, _W = _S["p"].start, _S["R"].start, _S["v"].start, _S["w"].start
