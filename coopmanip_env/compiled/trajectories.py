@@ -1,10 +1,81 @@
-"""Reference trajectories (compiled): the closed-form lemniscate kernel."""
+"""Reference trajectories (compiled): one packed trajectory vector, one kernel for every kind.
+
+A trajectory reaches compiled code as one float64 vector ``traj``: ``traj[0]`` is the kind code
+(``KIND_*``) and ``traj[1:]`` the kind's parameters, laid out as declared by the kind's
+:class:`~coopmanip_env.compiled.layout.Layout` (:data:`LAYOUTS`). :func:`reference_into` writes
+the packed reference (:data:`REFERENCE`, REF_DIM = 24 entries) of control step k (time
+t = k dt) for any kind:
+
+- ``KIND_LEMNISCATE``: the closed-form eight (:func:`lemniscate_into`),
+- ``KIND_TABLE``: the reference tabulated at the control instants, row k being the reference at
+  t = k dt (how a trajectory without a closed form here reaches compiled code: its Python
+  ``evaluate`` is called once per control instant, before the run,
+  :func:`coopmanip_env.trajectory.pack_trajectory`).
+
+The vectors are built in Python by :func:`coopmanip_env.trajectory.pack_trajectory`.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from coopmanip_env.compiled.jit import njit, njit_inline
+from coopmanip_env.compiled.layout import Layout
+from coopmanip_env.compiled.views import vector_view
+
+#: The packed reference of P at one instant, every vector in inertial coordinates:
+#: p [m], R (rotation P -> I, row-major), v [m/s], w [rad/s] (spatial: [w]x = dR/dt R^T),
+#: a = dv/dt [m/s^2], alpha = dw/dt [rad/s^2].
+REFERENCE = Layout("reference", [("p", 3), ("R", (3, 3)), ("v", 3), ("w", 3), ("a", 3), ("alpha", 3)])
+REF_DIM = REFERENCE.size()
+
+#: Kind codes (``traj[0]``). 0 is no trajectory: :func:`reference_into` writes NaN.
+KIND_LEMNISCATE = 1
+KIND_CIRCLE = 2
+KIND_POINT_TO_POINT = 3
+KIND_TABLE = 4
+
+#: Where the kind code and the kind's parameters sit in a packed trajectory vector.
+TRAJ_HEADER = Layout("trajectory header", [("kind", 1)])
+TRAJ_KIND = TRAJ_HEADER["kind"].offset
+TRAJ_PARAMS = TRAJ_HEADER.fixed_size
+
+#: Lemniscate parameters (``traj[1:]``; :attr:`coopmanip_env.trajectory.Lemniscate.packed`).
+LEMNISCATE = Layout("lemniscate parameters", [
+    ("size", 1),           # half-width a of the eight along x [m]
+    ("omega", 1),          # cruise phase rate 2 pi / period [rad/s]
+    ("turns", 1),          # object turns about z per lap
+    ("ramp_time", 1),      # [s]
+    ("height", 1),         # amplitude b of the z motion [m]
+    ("path_centre", 3),    # centre of the eight [m]
+    ("centre_offset", 3),  # geometric centre seen from P, in P coordinates [m]
+    ("R0", (3, 3)),        # attitude at phase 0, row-major
+])
+
+#: Table parameters: the number of rows, the control period they were sampled with, then one
+#: packed reference (REFERENCE) per control instant (the layout's repeated part: row k at
+#: ``TABLE.agent_offset(k, "row")`` of the parameters).
+TABLE = Layout("reference table parameters", [("n_rows", 1), ("dt", 1)], per_agent=[("row", REF_DIM)])
+
+_R_P = REFERENCE["p"].offset
+_R_R = REFERENCE["R"].offset
+_R_V = REFERENCE["v"].offset
+_R_W = REFERENCE["w"].offset
+_R_A = REFERENCE["a"].offset
+_R_AL = REFERENCE["alpha"].offset
+
+_L_SIZE = LEMNISCATE["size"].offset
+_L_OMEGA = LEMNISCATE["omega"].offset
+_L_TURNS = LEMNISCATE["turns"].offset
+_L_RAMP = LEMNISCATE["ramp_time"].offset
+_L_HEIGHT = LEMNISCATE["height"].offset
+_L_C0 = LEMNISCATE["path_centre"].offset
+_L_RGC = LEMNISCATE["centre_offset"].offset
+_L_R0 = LEMNISCATE["R0"].offset
+_L_DIM = LEMNISCATE.fixed_size
+
+_T_NROWS = TABLE["n_rows"].offset
+_T_ROWS = TABLE.fixed_size
 
 
 @njit
@@ -29,13 +100,17 @@ def _phase(t: float, omega: float, t_ramp: float) -> tuple[float, float, float]:
 
 @njit_inline
 def lemniscate_into(t: float, params: np.ndarray, out: np.ndarray) -> None:
-    """:func:`lemniscate_eval` writing the packed reference (24,) ``[p, R (row-major), v, w, a,
-    alpha]`` (the layout of :data:`coopmanip_env.plant.REF_DIM`) into ``out`` (no allocation)."""
-    a = params[0]
-    omega = params[1]
-    n = params[2]
-    t_ramp = params[3]
-    b = params[4]
+    """The lemniscate reference at time t [s] for the parameters ``params`` (:data:`LEMNISCATE`),
+    written into ``out`` (REF_DIM,) (packed as :data:`REFERENCE`; no allocation).
+
+    Geometric centre: ``c(phi) = c0 + [a sin(phi), (a/2) sin(2 phi), b sin(phi)]``; attitude
+    ``R_ref = Rz(n phi) R0`` (n = number of turns per lap); ``p_ref = c - R_ref r_gc``.
+    """
+    a = params[_L_SIZE]
+    omega = params[_L_OMEGA]
+    n = params[_L_TURNS]
+    t_ramp = params[_L_RAMP]
+    b = params[_L_HEIGHT]
     phi, phd, phdd = _phase(t, omega, t_ramp)
     s1, c1 = np.sin(phi), np.cos(phi)
     s2, c2 = np.sin(2.0 * phi), np.cos(2.0 * phi)
@@ -48,48 +123,85 @@ def lemniscate_into(t: float, params: np.ndarray, out: np.ndarray) -> None:
     cz = np.cos(ang)
     sz = np.sin(ang)
     for j in range(3):
-        r0j = params[11 + j]
-        r1j = params[14 + j]
-        out[3 + j] = cz * r0j + -sz * r1j
-        out[6 + j] = sz * r0j + cz * r1j
-        out[9 + j] = params[17 + j]
+        r0j = params[_L_R0 + j]
+        r1j = params[_L_R0 + 3 + j]
+        out[_R_R + j] = cz * r0j + -sz * r1j
+        out[_R_R + 3 + j] = sz * r0j + cz * r1j
+        out[_R_R + 6 + j] = params[_L_R0 + 6 + j]
     nphd = n * phd
     nphdd = n * phdd
     w0, w1, w2 = 0.0 * nphd, 0.0 * nphd, 1.0 * nphd
     al0, al1, al2 = 0.0 * nphdd, 0.0 * nphdd, 1.0 * nphdd
     # P = c - R r_gc: d = R r_gc is a body-fixed vector of the reference
-    rg0, rg1, rg2 = params[8], params[9], params[10]
-    d0 = out[3] * rg0 + out[4] * rg1 + out[5] * rg2
-    d1 = out[6] * rg0 + out[7] * rg1 + out[8] * rg2
-    d2 = out[9] * rg0 + out[10] * rg1 + out[11] * rg2
+    rg0, rg1, rg2 = params[_L_RGC], params[_L_RGC + 1], params[_L_RGC + 2]
+    d0 = out[_R_R] * rg0 + out[_R_R + 1] * rg1 + out[_R_R + 2] * rg2
+    d1 = out[_R_R + 3] * rg0 + out[_R_R + 4] * rg1 + out[_R_R + 5] * rg2
+    d2 = out[_R_R + 6] * rg0 + out[_R_R + 7] * rg1 + out[_R_R + 8] * rg2
     wd0 = w1 * d2 - w2 * d1
     wd1 = w2 * d0 - w0 * d2
     wd2 = w0 * d1 - w1 * d0
-    out[0] = (params[5] + f_0) - d0
-    out[1] = (params[6] + f_1) - d1
-    out[2] = (params[7] + f_2) - d2
-    out[12] = g_0 * phd - wd0
-    out[13] = g_1 * phd - wd1
-    out[14] = g_2 * phd - wd2
-    out[15] = w0
-    out[16] = w1
-    out[17] = w2
-    out[18] = (h_0 * phd * phd + g_0 * phdd) - (al1 * d2 - al2 * d1) - (w1 * wd2 - w2 * wd1)
-    out[19] = (h_1 * phd * phd + g_1 * phdd) - (al2 * d0 - al0 * d2) - (w2 * wd0 - w0 * wd2)
-    out[20] = (h_2 * phd * phd + g_2 * phdd) - (al0 * d1 - al1 * d0) - (w0 * wd1 - w1 * wd0)
-    out[21] = al0
-    out[22] = al1
-    out[23] = al2
+    out[_R_P] = (params[_L_C0] + f_0) - d0
+    out[_R_P + 1] = (params[_L_C0 + 1] + f_1) - d1
+    out[_R_P + 2] = (params[_L_C0 + 2] + f_2) - d2
+    out[_R_V] = g_0 * phd - wd0
+    out[_R_V + 1] = g_1 * phd - wd1
+    out[_R_V + 2] = g_2 * phd - wd2
+    out[_R_W] = w0
+    out[_R_W + 1] = w1
+    out[_R_W + 2] = w2
+    out[_R_A] = (h_0 * phd * phd + g_0 * phdd) - (al1 * d2 - al2 * d1) - (w1 * wd2 - w2 * wd1)
+    out[_R_A + 1] = (h_1 * phd * phd + g_1 * phdd) - (al2 * d0 - al0 * d2) - (w2 * wd0 - w0 * wd2)
+    out[_R_A + 2] = (h_2 * phd * phd + g_2 * phdd) - (al0 * d1 - al1 * d0) - (w0 * wd1 - w1 * wd0)
+    out[_R_AL] = al0
+    out[_R_AL + 1] = al1
+    out[_R_AL + 2] = al2
 
 
 @njit
 def lemniscate_eval(t: float, params: np.ndarray) -> tuple:
-    """Closed-form lemniscate reference for P; ``params`` as packed by :meth:`Lemniscate.packed`.
-
-    Geometric centre: ``c(phi) = c0 + [a sin(phi), (a/2) sin(2 phi), b sin(phi)]``; attitude
-    ``R_ref = Rz(n phi) R0`` (n = number of turns per lap); ``p_ref = c - R_ref r_gc``.
-    Returns (p, R, v, w, a, alpha) (views of one packed (24,) array).
-    """
-    out = np.empty(24)
+    """:func:`lemniscate_into` returning (p, R, v, w, a, alpha) (views of one new (REF_DIM,) array)."""
+    out = np.empty(REF_DIM)
     lemniscate_into(t, params, out)
     return out[0:3], out[3:12].reshape((3, 3)), out[12:15], out[15:18], out[18:21], out[21:24]
+
+
+@njit_inline
+def table_into(k: int, params: np.ndarray, out: np.ndarray) -> None:
+    """Row k of a reference table (parameters :data:`TABLE`) into ``out`` (REF_DIM,); NaN
+    everywhere if the table has no row k (a step beyond the tabulated horizon is not silently
+    given another instant's reference: the run's observations become non-finite)."""
+    n_rows = int(params[_T_NROWS])
+    if k < 0 or k >= n_rows:
+        for j in range(REF_DIM):
+            out[j] = np.nan
+        return
+    o = _T_ROWS + k * REF_DIM
+    for j in range(REF_DIM):
+        out[j] = params[o + j]
+
+
+@njit_inline
+def reference_into(k: int, t: float, traj: np.ndarray, out: np.ndarray) -> None:
+    """The packed reference (REF_DIM,) of control step k, at time ``t = k dt`` [s], of the packed
+    trajectory ``traj`` (``traj[0]`` the kind, then its parameters), written into ``out``.
+
+    Closed-form kinds read t, the table reads row k (the caller passes both, computed as it
+    computes its own clock: ``t = k * dt``). An unknown kind, or a zero vector, writes NaN.
+    """
+    kind = traj[TRAJ_KIND]
+    n_par = traj.shape[0] - TRAJ_PARAMS
+    if kind == KIND_LEMNISCATE:
+        lemniscate_into(t, vector_view(traj, TRAJ_PARAMS, _L_DIM), out)
+    elif kind == KIND_TABLE:
+        table_into(k, vector_view(traj, TRAJ_PARAMS, n_par), out)
+    else:
+        for j in range(REF_DIM):
+            out[j] = np.nan
+
+
+@njit
+def reference_eval(k: int, t: float, traj: np.ndarray) -> np.ndarray:
+    """:func:`reference_into` into a new (REF_DIM,) array (tests, Python callers)."""
+    out = np.empty(REF_DIM)
+    reference_into(k, t, traj, out)
+    return out

@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from coopmanip_env.trajectory import Lemniscate, Reference, Trajectory
 
-TRAJ = Lemniscate(size=2.0, period=100.0, turns=3.0, ramp_time=10.0, height=0.3, center=(0.5, -1.0, 2.0),
+TRAJ = Lemniscate(size=2.0, period=100.0, turns=3.0, ramp_time=10.0, height=0.3, path_centre=(0.5, -1.0, 2.0),
                   R0=tuple(map(tuple, Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix())))
 FAST = Lemniscate(size=1.5, period=12.0, turns=3.0, ramp_time=4.0, height=0.2)
 
@@ -75,7 +75,7 @@ def test_reference_types_and_shapes():
 
 def test_geometric_centre_traces_the_eight():
     a = TRAJ.size
-    c0 = np.asarray(TRAJ.center)
+    c0 = np.asarray(TRAJ.path_centre)
     co = np.asarray(TRAJ.centre_offset)
     ts = np.linspace(TRAJ.ramp_time, TRAJ.ramp_time + TRAJ.period, 2001)
     centres = np.array([(lambda r: r.p + r.R @ co)(TRAJ.evaluate(t)) for t in ts]) - c0
@@ -136,7 +136,7 @@ def test_scaled():
     assert s.size == TRAJ.size * 0.5 and s.height == TRAJ.height * 0.5 and s.period == TRAJ.period
     r, rs = TRAJ.evaluate(33.0), s.evaluate(33.0)
     co = np.asarray(TRAJ.centre_offset)
-    c0 = np.asarray(TRAJ.center)
+    c0 = np.asarray(TRAJ.path_centre)
     np.testing.assert_allclose(rs.p + rs.R @ co - c0, 0.5 * (r.p + r.R @ co - c0), atol=1e-12)
 
 
@@ -154,7 +154,7 @@ def test_scaled():
         ({"R0": ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, -1.0))}, "R0"),  # a reflection
         ({"R0": ((2.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))}, "R0"),
         ({"R0": ((1.0, 0.0), (0.0, 1.0))}, "R0"),
-        ({"center": (0.0, 0.0)}, "center"),
+        ({"path_centre": (0.0, 0.0)}, "path_centre"),
         ({"centre_offset": (0.0, 0.0, 0.0, 1.0)}, "centre_offset"),
     ],
 )
