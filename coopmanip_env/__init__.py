@@ -12,10 +12,10 @@ from coopmanip_env.coopmanip_v0 import env, parallel_env, raw_env
 from coopmanip_env.env import ActionError, CoopManipEnv, EpisodeEndedError
 from coopmanip_env.observation import OBS, OBS_DIM
 from coopmanip_env.scenario import PRESETS, ConfigError, FaultEvent, ScenarioConfig, grasp_points_on_faces, make_scenario
-from coopmanip_env.trajectory import Lemniscate, Reference
+from coopmanip_env.trajectory import Circle, Lemniscate, PointToPoint, Reference, TrajectoryError, pack_trajectory
 
 __all__ = [
     "coopmanip_v0", "env", "parallel_env", "raw_env", "CoopManipEnv", "ActionError", "EpisodeEndedError",
     "OBS", "OBS_DIM", "PRESETS", "ConfigError", "FaultEvent", "ScenarioConfig", "grasp_points_on_faces",
-    "make_scenario", "Lemniscate", "Reference",
+    "make_scenario", "Lemniscate", "Circle", "PointToPoint", "Reference", "TrajectoryError", "pack_trajectory",
 ]

@@ -1,10 +1,17 @@
 """Reference trajectories (SPEC 7).
 
 A trajectory is any object with ``evaluate(t) -> Reference`` giving the reference pose of the
-measurement point P and its first two derivatives. The built-in one is :class:`Lemniscate`,
-the paper's eight-shaped path of the cube's geometric centre with the object turning about the
-inertial z axis; its :meth:`~Lemniscate.evaluate` is the readable closed form, and the compiled
-kernel :func:`coopmanip_env.compiled.trajectories.reference_into` evaluates the same formulas.
+measurement point P and its first two derivatives. The built-in ones, each a frozen validated
+dataclass, describe the motion of the object's geometric centre and attitude, the reference
+being that of P (``p = c - R centre_offset``, ``centre_offset`` = the geometric centre seen from
+P in P coordinates):
+
+- :class:`Lemniscate`: the paper's eight, the object turning about the inertial z axis;
+- :class:`Circle`: a horizontal circle, the object optionally turning about z;
+- :class:`PointToPoint`: a rest-to-rest move between two poses (minimum jerk).
+
+Each one's :meth:`evaluate` is the readable closed form; the compiled kernel
+:func:`coopmanip_env.compiled.trajectories.reference_into` evaluates the same formulas.
 
 Compiled code reads a trajectory as one packed vector (:func:`pack_trajectory`): a built-in
 one as its kind code and parameters (the closed form is evaluated in the kernel); any other as
@@ -19,9 +26,13 @@ from typing import Any, NamedTuple, Protocol, runtime_checkable
 import numpy as np
 
 from coopmanip_env.compiled.trajectories import (
+    CIRCLE,
+    KIND_CIRCLE,
     KIND_LEMNISCATE,
+    KIND_POINT_TO_POINT,
     KIND_TABLE,
     LEMNISCATE,
+    POINT_TO_POINT,
     REF_DIM,
     TABLE,
 )
@@ -78,6 +89,25 @@ def _smooth_phase(t: float, omega: float, t_ramp: float) -> tuple[float, float, 
 def _rot_z(angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rot_axis(u: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` about the unit axis u (Rodrigues)."""
+    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
+def _min_jerk(t: float, t0: float, duration: float) -> tuple[float, float, float]:
+    """Minimum-jerk progress from 0 (t <= t0) to 1 (t >= t0 + duration): s = 10x^3 - 15x^4 + 6x^5
+    of x = (t - t0) / duration, at rest at both ends. Returns (s, ds/dt, d^2s/dt^2)."""
+    x = (t - t0) / duration
+    if x <= 0.0:
+        return 0.0, 0.0, 0.0
+    if x >= 1.0:
+        return 1.0, 0.0, 0.0
+    return (10.0 * x**3 - 15.0 * x**4 + 6.0 * x**5,
+            (30.0 * x**2 - 60.0 * x**3 + 30.0 * x**4) / duration,
+            (60.0 * x - 180.0 * x**2 + 120.0 * x**3) / duration**2)
 
 
 def _reference_of_P(c: np.ndarray, vc: np.ndarray, ac: np.ndarray, R: np.ndarray, w: np.ndarray, alpha: np.ndarray,
@@ -209,8 +239,176 @@ class Lemniscate:
         return replace(self, size=self.size * factor, height=self.height * factor)
 
 
+@dataclass(frozen=True)
+class Circle:
+    """The cube's geometric centre on a horizontal circle, the object optionally turning about z.
+
+    The geometric centre follows ``path_centre + radius [cos(th0 + phi), sin(th0 + phi), 0]``
+    (counter-clockwise seen from +z; th0 = ``start_angle``) while the attitude is
+    ``Rz(turns * phi) R0``; the phase phi is the lemniscate's: at rest at t = 0, its rate rising
+    along a quintic smoothstep to 2 pi / period over ``ramp_time`` (position, velocity and
+    acceleration continuous). The reference is that of P: ``p = c - R centre_offset``.
+
+    Parameters
+    ----------
+    radius : [m].
+    period : time of one lap at cruise speed [s].
+    turns : full turns of the object about the inertial z axis per lap (0: constant attitude;
+        1: the object keeps facing the same way relative to the direction of travel).
+    ramp_time : the phase rate rises smoothly from 0 over this time [s] (0: cruise at once).
+    start_angle : polar angle of the start point on the circle, from +x towards +y [rad].
+    path_centre : the circle's centre in inertial coordinates [m].
+    centre_offset : the cube's geometric centre seen from P, in P coordinates [m].
+    R0 : attitude of P at the start (rotation P -> I).
+    """
+
+    radius: float = 1.0
+    period: float = 60.0
+    turns: float = 0.0
+    ramp_time: float = 10.0
+    start_angle: float = 0.0
+    path_centre: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    centre_offset: tuple[float, float, float] = (0.0, 0.0, -0.5)
+    R0: tuple[tuple[float, float, float], ...] = field(default=_IDENTITY)
+
+    #: Kind code of the packed vector (:func:`pack_trajectory`).
+    KIND = KIND_CIRCLE
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        for name in ("radius", "period"):
+            _check_positive(owner, name, getattr(self, name))
+        if not np.isfinite(self.ramp_time) or self.ramp_time < 0:
+            raise TrajectoryError(f"{owner}.ramp_time must be a finite number >= 0, got {self.ramp_time!r}")
+        for name in ("turns", "start_angle"):
+            _check_finite(owner, name, getattr(self, name))
+        _check_rotation(owner, "R0", self.R0)
+        for name in ("path_centre", "centre_offset"):
+            _check_vector3(owner, name, getattr(self, name))
+        p = CIRCLE.zeros()
+        CIRCLE.view(p, "radius")[:] = self.radius
+        CIRCLE.view(p, "omega")[:] = 2.0 * np.pi / self.period
+        CIRCLE.view(p, "turns")[:] = self.turns
+        CIRCLE.view(p, "ramp_time")[:] = self.ramp_time
+        CIRCLE.view(p, "start_angle")[:] = self.start_angle
+        CIRCLE.view(p, "path_centre")[:] = self.path_centre
+        CIRCLE.view(p, "centre_offset")[:] = self.centre_offset
+        CIRCLE.view(p, "R0")[:] = self.R0
+        object.__setattr__(self, "_packed", p)
+
+    @property
+    def packed(self) -> np.ndarray:
+        """The parameter vector (:data:`~coopmanip_env.compiled.trajectories.CIRCLE`) the
+        compiled :func:`~coopmanip_env.compiled.trajectories.circle_into` reads."""
+        return self._packed  # type: ignore[attr-defined]
+
+    def evaluate(self, t: float) -> Reference:
+        """The reference of P at time t [s] (closed form; the kernel evaluates the same)."""
+        phi, phid, phidd = _smooth_phase(float(t), 2.0 * np.pi / self.period, self.ramp_time)
+        th = self.start_angle + phi
+        r = self.radius
+        c = np.asarray(self.path_centre, dtype=float) + r * np.array([np.cos(th), np.sin(th), 0.0])
+        d_c = r * np.array([-np.sin(th), np.cos(th), 0.0])  # d c / d phi
+        dd_c = r * np.array([-np.cos(th), -np.sin(th), 0.0])  # d^2 c / d phi^2
+        z = np.array([0.0, 0.0, 1.0])
+        R = _rot_z(self.turns * phi) @ np.asarray(self.R0, dtype=float)
+        return _reference_of_P(c, d_c * phid, dd_c * phid**2 + d_c * phidd, R, self.turns * phid * z,
+                               self.turns * phidd * z, np.asarray(self.centre_offset, dtype=float))
+
+    def scaled(self, factor: float) -> "Circle":
+        """The same circle with ``radius`` multiplied by ``factor`` (demand scans)."""
+        return replace(self, radius=self.radius * factor)
+
+
+@dataclass(frozen=True)
+class PointToPoint:
+    """A rest-to-rest move of the cube from one pose to another, with a minimum-jerk profile.
+
+    With the progress s(t) = 10x^3 - 15x^4 + 6x^5, x = (t - start_time) / duration clipped to
+    [0, 1] (zero rate and acceleration at both ends), the geometric centre moves on the straight
+    line ``c = (1 - s) start + s end`` and the attitude turns about the fixed inertial ``axis``:
+    ``R = Rot(axis, s angle) R0``. Before ``start_time`` the reference rests at (start, R0),
+    after ``start_time + duration`` at (end, Rot(axis, angle) R0), exactly. The reference is
+    that of P: ``p = c - R centre_offset``.
+
+    Parameters
+    ----------
+    start, end : the geometric centre before and after the move, inertial coordinates [m].
+    duration : length of the move [s].
+    start_time : the move begins at this time [s] (>= 0).
+    axis : rotation axis in inertial coordinates (any non-zero length; normalised).
+    angle : rotation about ``axis`` over the move [rad] (right-handed; may exceed pi).
+    centre_offset : the cube's geometric centre seen from P, in P coordinates [m].
+    R0 : attitude of P before the move (rotation P -> I).
+    """
+
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    end: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    duration: float = 10.0
+    start_time: float = 0.0
+    axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    angle: float = 0.0
+    centre_offset: tuple[float, float, float] = (0.0, 0.0, -0.5)
+    R0: tuple[tuple[float, float, float], ...] = field(default=_IDENTITY)
+
+    #: Kind code of the packed vector (:func:`pack_trajectory`).
+    KIND = KIND_POINT_TO_POINT
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        _check_positive(owner, "duration", self.duration)
+        if not np.isfinite(self.start_time) or self.start_time < 0:
+            raise TrajectoryError(f"{owner}.start_time must be a finite number >= 0, got {self.start_time!r}")
+        _check_finite(owner, "angle", self.angle)
+        _check_rotation(owner, "R0", self.R0)
+        for name in ("start", "end", "axis", "centre_offset"):
+            _check_vector3(owner, name, getattr(self, name))
+        norm = float(np.linalg.norm(np.asarray(self.axis, dtype=float)))
+        if not norm > 1e-12 or not np.isfinite(norm):
+            raise TrajectoryError(f"{owner}.axis must be a non-zero vector, got {self.axis!r}")
+        p = POINT_TO_POINT.zeros()
+        POINT_TO_POINT.view(p, "start_time")[:] = self.start_time
+        POINT_TO_POINT.view(p, "duration")[:] = self.duration
+        POINT_TO_POINT.view(p, "start")[:] = self.start
+        POINT_TO_POINT.view(p, "end")[:] = self.end
+        POINT_TO_POINT.view(p, "axis")[:] = np.asarray(self.axis, dtype=float) / norm
+        POINT_TO_POINT.view(p, "angle")[:] = self.angle
+        POINT_TO_POINT.view(p, "centre_offset")[:] = self.centre_offset
+        POINT_TO_POINT.view(p, "R0")[:] = self.R0
+        object.__setattr__(self, "_packed", p)
+
+    @property
+    def packed(self) -> np.ndarray:
+        """The parameter vector (:data:`~coopmanip_env.compiled.trajectories.POINT_TO_POINT`,
+        the axis normalised) the compiled
+        :func:`~coopmanip_env.compiled.trajectories.point_to_point_into` reads."""
+        return self._packed  # type: ignore[attr-defined]
+
+    @property
+    def unit_axis(self) -> np.ndarray:
+        """``axis`` normalised (3,)."""
+        return POINT_TO_POINT.view(self._packed, "axis").copy()  # type: ignore[attr-defined]
+
+    def evaluate(self, t: float) -> Reference:
+        """The reference of P at time t [s] (closed form; the kernel evaluates the same)."""
+        s, sd, sdd = _min_jerk(float(t), self.start_time, self.duration)
+        start = np.asarray(self.start, dtype=float)
+        end = np.asarray(self.end, dtype=float)
+        u = self.unit_axis
+        R = _rot_axis(u, s * self.angle) @ np.asarray(self.R0, dtype=float)
+        return _reference_of_P((1.0 - s) * start + s * end, sd * (end - start), sdd * (end - start), R,
+                               sd * self.angle * u, sdd * self.angle * u, np.asarray(self.centre_offset, dtype=float))
+
+    def scaled(self, factor: float) -> "PointToPoint":
+        """The same move with the displacement ``end - start`` and the ``angle`` multiplied by
+        ``factor`` (demand scans)."""
+        start = np.asarray(self.start, dtype=float)
+        end = start + factor * (np.asarray(self.end, dtype=float) - start)
+        return replace(self, end=tuple(float(e) for e in end), angle=self.angle * factor)
+
+
 #: The trajectories whose closed form the compiled kernel evaluates (others are tabulated).
-BUILT_IN = (Lemniscate,)
+BUILT_IN = (Lemniscate, Circle, PointToPoint)
 
 
 # ----------------------------------------------------------------------------------------
