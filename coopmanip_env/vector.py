@@ -141,7 +141,7 @@ class BatchedCoopManip:
         self._runner: ChunkRunner | None = None
         # constant data, one row per copy (identical configs share the packing work)
         packed: dict[int, tuple] = {}
-        self.params = np.empty((B, param_dim(n)))
+        self.params = np.empty((B, pack_params(cfgs[0]).shape[0]))
         n_faults = max(len(c.faults) for c in cfgs)
         self.fault_times = np.full((B, n_faults), np.inf)  # padding events never fire
         self.fault_agents = np.zeros((B, n_faults), dtype=np.int64)
@@ -227,8 +227,10 @@ class BatchedCoopManip:
             self.codes[b] = 0
             self.lam[b] = cfg.efficiency0
             self.next_fault[b, 0] = 0
-            _apply_faults(0.0 + self._tol[b], self.fault_times[b], self.fault_agents[b], self.fault_lams[b], self.lam[b],
-                          self.next_fault[b])
+            while self.next_fault[b, 0] < self.fault_times.shape[1] and self.fault_times[b, self.next_fault[b, 0]] <= self._tol[b]:
+                f = self.next_fault[b, 0]
+                self.lam[b, self.fault_agents[b, f]] = self.fault_lams[b, f]
+                self.next_fault[b, 0] += 1
             p_ref, R_ref, v_ref, w_ref, a_ref, al_ref = lemniscate_eval(0.0, cfg.trajectory.packed)
             off = np.asarray(cfg.initial_pose_offset, dtype=float)
             if cfg.initial_pose_noise_std > 0:

@@ -1,24 +1,24 @@
 """The plant as pure compiled functions: sensing, tracking errors, one control step (SPEC 2-4).
 
-The environment class is a thin shell over these. Frames and units as in SPEC 1; the state is
-the 13-vector ``[p, q(w,x,y,z), v, w]`` of :mod:`coopmanip_env.dynamics`.
+Frames and units as in SPEC 1; the rigid body's state is the 13-vector ``[p, q(w,x,y,z), v, w]``
+of :mod:`coopmanip_env.dynamics`.
 
-Hot path
---------
-:func:`transition` is one control step of one copy of the environment, the function that the
-PettingZoo environment (:class:`coopmanip_env.env.CoopManipEnv`), the batched environment
-(:mod:`coopmanip_env.vector`) and the closed-loop runner (:mod:`controllers.runner`) all call:
-check the commands, clip and scale normalized actions, :func:`env_step` (faults, actuation,
-RK4, reference, observation), then the reward and the termination code (:func:`step_outcome`).
-Its constant inputs are one packed float vector (:func:`pack_params`, layout ``P_*``) and the
-fault schedule (:func:`pack_faults`); its outputs are
-written into preallocated arrays. The kernels below it allocate one scratch vector per call and
-nothing else (each small allocation costs ~50-100 ns, more than the arithmetic of a 3x3
-product), and each keeps the operation order of the array formulas it implements, so the
-results are those of the array forms bit for bit.
+One copy of the plant is a :class:`PlantArrays`: four packed float64 arrays whose layouts are
+declared below (:data:`PLANT_PARAMS` constants, the trajectory vector, the fault schedule rows
+:data:`FAULT_EVENT`, the mutable :data:`PLANT_STATE`). :func:`plant_step` is one control step of
+one copy, the function the PettingZoo environment, the batched environment and the closed-loop
+runner all reach (through :class:`coopmanip_env.simulator.Simulator` and the batch kernels of
+:mod:`coopmanip_env.compiled.batch`): check the commands, clip and scale normalized actions,
+faults, actuation, RK4, reference, observation, then the reward and the termination code
+(:func:`step_outcome`). :func:`begin_episode` starts an episode. The kernels allocate nothing
+(each small allocation costs ~50-100 ns, more than the arithmetic of a 3x3 product), and each
+keeps the operation order of the array formulas it implements, so the results are those of the
+array forms bit for bit.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,6 +31,7 @@ from coopmanip_env.compiled.dynamics import (
     load_add,
 )
 from coopmanip_env.compiled.jit import njit, njit_inline
+from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.compiled.linalg import mm9, rot9, t9
 from coopmanip_env.compiled.rotations import mrp9, quat_exp4, quat_to_rot9
 from coopmanip_env.compiled.trajectories import lemniscate_into
@@ -172,34 +173,230 @@ def validate_commands(u: np.ndarray) -> int:
     return -1
 
 
-#: Layout of the per-step diagnostics written by :func:`env_step`.
-DIAG_SLICES = {"position_error": 0, "orientation_error": 1, "p_error": slice(2, 5), "sigma_error": slice(5, 8), "effort": 8}
-DIAG_DIM = 9
+# ----------------------------------------------------------------------------------------
+# Declared layouts: constants, state, fault events, diagnostics, scratch
+# ----------------------------------------------------------------------------------------
+#: Packed constant data of one copy of the plant (:func:`pack_constants`), float64. Fixed part, then
+#: once per agent: its per-axis limits, its grasp point (P coordinates) and its efficiency at t = 0.
+PLANT_PARAMS = Layout(
+    "plant parameters",
+    [
+        ("dt", 1),  # control period [s]
+        ("n_substeps", 1),  # RK4 steps per control period
+        ("saturation_mode", 1),  # SATURATION_MODES code
+        ("normalized", 1),  # 1.0: actions in [-1, 1] times action_scale
+        ("max_position_error", 1),  # termination bound [m]
+        ("max_speed", 1),  # termination bound (|v| m/s, |w| rad/s)
+        ("reward_weights", 3),  # (w_p / s_p, w_o / s_o, w_u / N)
+        ("mass", 1),  # [kg]
+        ("com", 3),  # centre of mass seen from P, P coordinates [m]
+        ("inertia_com", (3, 3)),  # inertia about the CoM, P coordinates [kg m^2]
+        ("inertia_com_inv", (3, 3)),  # its inverse
+        ("action_scale", 6),  # (F, F, F, T, T, T) for normalized actions
+        ("inv_scale2", 6),  # 1 / action_scale^2 (effort term of the reward)
+        ("noise_std", 4),  # sensor noise std: p [m], attitude [rad], v [m/s], w [rad/s]
+    ],
+    per_agent=[("limit", 6), ("grasp", 3), ("efficiency0", 6)],
+)
+
+#: Per-copy mutable state of the plant, float64: the rigid body's state x = [p, q (w,x,y,z), v, w],
+#: the index of the next pending fault event (an integer stored exactly), and per agent the
+#: current efficiencies lambda_i (6,) (agent i's row of the (N, 6) matrix Lambda).
+PLANT_STATE = Layout("plant state", [("x", 13), ("fault_cursor", 1)], per_agent=[("efficiency", 6)])
+
+#: One row of a fault schedule (F, FAULT_EVENT.size): time [s], agent index (exact in float64),
+#: new efficiencies (6,). Rows are sorted by time; padding rows at t = inf never fire.
+FAULT_EVENT = Layout("fault event", [("time", 1), ("agent", 1), ("efficiency", 6)])
+
+#: Per-step diagnostics written by :func:`plant_step` (true errors after the step, and the effort).
+DIAG = Layout("step diagnostics", [("position_error", 1), ("orientation_error", 1), ("p_error", 3),
+                                   ("sigma_error", 3), ("effort", 1)])
+DIAG_DIM = DIAG.size()
+DIAG_SLICES = {name: (DIAG[name].offset if DIAG[name].size == 1 else DIAG[name].slice) for name in DIAG.names}
+
 #: Packed reference (24,) = p (3), R (9, row-major), v (3), w (3), a (3), alpha (3).
-REF_DIM = 24
+REF = Layout("reference", [("p", 3), ("R", (3, 3)), ("v", 3), ("w", 3), ("a", 3), ("alpha", 3)])
+REF_DIM = REF.size()
+
+#: Scratch of one step (:func:`plant_step`), the same for any number of agents.
+STEP_SCRATCH = Layout("plant step scratch", [("x_next", 13), ("rk4", RK4_WORK), ("ref", REF_DIM)])
+STEP_WORK = STEP_SCRATCH.size()
+
+# offsets, by name (module-level ints are compile-time constants in numba)
+_P_DT = PLANT_PARAMS["dt"].offset
+_P_NSUB = PLANT_PARAMS["n_substeps"].offset
+_P_MODE = PLANT_PARAMS["saturation_mode"].offset
+_P_NORMALIZED = PLANT_PARAMS["normalized"].offset
+_P_MAX_POS = PLANT_PARAMS["max_position_error"].offset
+_P_MAX_SPEED = PLANT_PARAMS["max_speed"].offset
+_P_RW = PLANT_PARAMS["reward_weights"].offset
+_P_MASS = PLANT_PARAMS["mass"].offset
+_P_COM = PLANT_PARAMS["com"].offset
+_P_IC = PLANT_PARAMS["inertia_com"].offset
+_P_ICINV = PLANT_PARAMS["inertia_com_inv"].offset
+_P_SCALE = PLANT_PARAMS["action_scale"].offset
+_P_INV_SCALE2 = PLANT_PARAMS["inv_scale2"].offset
+_P_NOISE = PLANT_PARAMS["noise_std"].offset
+_P_AGENT0 = PLANT_PARAMS.fixed_size  # agent i's part starts at _P_AGENT0 + i * _P_AGENT
+_P_AGENT = PLANT_PARAMS.agent_size
+_A_LIMIT = PLANT_PARAMS.agent_block("limit").offset
+_A_GRASP = PLANT_PARAMS.agent_block("grasp").offset
+_A_EFF0 = PLANT_PARAMS.agent_block("efficiency0").offset
+_S_X = PLANT_STATE["x"].offset
+_S_CURSOR = PLANT_STATE["fault_cursor"].offset
+_S_LAM = PLANT_STATE.fixed_size  # Lambda (N, 6) row-major: one agent's part is its row
+assert PLANT_STATE.agent_size == 6 and PLANT_STATE.agent_block("efficiency").offset == 0
+_F_TIME = FAULT_EVENT["time"].offset
+_F_AGENT = FAULT_EVENT["agent"].offset
+_F_EFF = FAULT_EVENT["efficiency"].offset
+FAULT_DIM = FAULT_EVENT.size()
+_D_POS = DIAG["position_error"].offset
+_D_ORI = DIAG["orientation_error"].offset
+_D_EFFORT = DIAG["effort"].offset
+_W_X = STEP_SCRATCH["x_next"].offset
+_W_RK4 = STEP_SCRATCH["rk4"].offset
+_W_REF = STEP_SCRATCH["ref"].offset
+
+#: Dedicated (public) offset of the control period, for compiled callers that need dt.
+P_DT = _P_DT
 
 
-#: Length of the scratch vector of one step (:func:`transition_into`): next state (13),
-#: RK4 stages (RK4_WORK), reference (REF_DIM); the same for any number of agents.
-STEP_WORK = 13 + RK4_WORK + REF_DIM
+def param_dim(n_agents: int) -> int:
+    """Length of the packed parameter vector for N agents."""
+    return PLANT_PARAMS.size(n_agents)
 
 
-@njit
-def unpack_reference(ref: np.ndarray) -> tuple:
-    """(p, R, v, w, a, alpha) views of a packed (24,) reference."""
-    return ref[0:3], ref[3:12].reshape(3, 3), ref[12:15], ref[15:18], ref[18:21], ref[21:24]
+def state_dim(n_agents: int) -> int:
+    """Length of the packed state vector for N agents."""
+    return PLANT_STATE.size(n_agents)
+
+
+# ----------------------------------------------------------------------------------------
+# The reference trajectory vector
+# ----------------------------------------------------------------------------------------
+#: Kind codes (entry 0 of a trajectory vector). GIVEN: entries 1..24 hold the packed reference
+#: at the next control instant, written by the caller before each step (a trajectory the compiled
+#: layer cannot evaluate); LEMNISCATE: entries 1..20 are :attr:`Lemniscate.packed`.
+TRAJ_GIVEN, TRAJ_LEMNISCATE = 0.0, 1.0
+TRAJ_DIM = 1 + max(REF_DIM, 20)
+
+
+def pack_trajectory_vector(cfg) -> np.ndarray:
+    """The trajectory vector of a config (entry 0: its kind code; see :data:`TRAJ_GIVEN`)."""
+    traj = np.zeros(TRAJ_DIM)
+    if isinstance(cfg.trajectory, Lemniscate):
+        traj[0] = TRAJ_LEMNISCATE
+        traj[1:21] = cfg.trajectory.packed
+    else:
+        traj[0] = TRAJ_GIVEN
+    return traj
 
 
 @njit_inline
-def _apply_faults(t: float, fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray,
-                  lam: np.ndarray, next_fault: np.ndarray) -> None:
-    """Apply every pending fault due at or before time t (``next_fault[0]``: the next pending one)."""
-    while next_fault[0] < fault_times.shape[0] and fault_times[next_fault[0]] <= t:
-        f = next_fault[0]
-        a = fault_agents[f]
+def reference_into(k: int, t: float, traj: np.ndarray, out: np.ndarray) -> None:
+    """The packed reference (REF_DIM,) at step k (time t = k dt) into ``out``."""
+    if traj[0] == TRAJ_LEMNISCATE:
+        lemniscate_into(t, traj[1:21], out)
+    else:
+        for j in range(REF_DIM):
+            out[j] = traj[1 + j]
+
+
+# ----------------------------------------------------------------------------------------
+# Packing a config
+# ----------------------------------------------------------------------------------------
+def pack_constants(cfg) -> np.ndarray:
+    """The constant plant data of a :class:`coopmanip_env.scenario.ScenarioConfig` (:data:`PLANT_PARAMS`)."""
+    n = cfg.n_agents
+    L = PLANT_PARAMS
+    p = L.zeros(n)
+    L.view(p, "dt")[:] = cfg.dt
+    L.view(p, "n_substeps")[:] = cfg.physics_substeps
+    L.view(p, "saturation_mode")[:] = SATURATION_MODES[cfg.saturation_mode]
+    L.view(p, "normalized")[:] = 1.0 if cfg.action_mode == "normalized" else 0.0
+    L.view(p, "max_position_error")[:] = cfg.max_position_error
+    L.view(p, "max_speed")[:] = cfg.max_speed
+    wp, wo, wu = cfg.reward_weights
+    sp, so = cfg.reward_scales
+    L.view(p, "reward_weights")[:] = (wp / sp, wo / so, wu / n)
+    m, r_b, Ic, Ic_inv = com_form(np.ascontiguousarray(cfg.theta))
+    L.view(p, "mass")[:] = m
+    L.view(p, "com")[:] = r_b
+    L.view(p, "inertia_com")[:] = Ic
+    L.view(p, "inertia_com_inv")[:] = Ic_inv
+    scale = np.repeat(np.asarray(cfg.action_scale, dtype=float), 3)
+    L.view(p, "action_scale")[:] = scale
+    L.view(p, "inv_scale2")[:] = 1.0 / scale**2
+    L.view(p, "noise_std")[:] = cfg.noise_std
+    limits = np.asarray(cfg.limits, dtype=float)
+    grasp = np.asarray(cfg.grasp_array, dtype=float)
+    lam0 = np.asarray(cfg.efficiency0, dtype=float)
+    for i in range(n):
+        L.view(p, "limit", agent=i)[:] = limits[i]
+        L.view(p, "grasp", agent=i)[:] = grasp[i]
+        L.view(p, "efficiency0", agent=i)[:] = lam0[i]
+    return p
+
+
+def pack_fault_events(cfg, n_events: int | None = None) -> np.ndarray:
+    """The fault schedule of a config as rows of :data:`FAULT_EVENT`, sorted by time, (F, 8);
+    padded to ``n_events`` rows (at t = inf: they never fire) if given."""
+    F = len(cfg.faults) if n_events is None else int(n_events)
+    out = np.zeros((F, FAULT_DIM))
+    out[:, _F_TIME] = np.inf
+    out[:, _F_EFF : _F_EFF + 6] = 1.0
+    events = sorted(cfg.faults, key=lambda e: e.time)
+    for f, e in enumerate(events):
+        out[f, _F_TIME] = e.time
+        out[f, _F_AGENT] = e.agent
+        out[f, _F_EFF : _F_EFF + 6] = e.efficiency
+    return out
+
+
+def pack_faults(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fault schedule of a config (sorted by time): (times (F,), agents (F,) int, efficiencies (F, 6))."""
+    times = np.array([e.time for e in cfg.faults], dtype=float)
+    agents = np.array([e.agent for e in cfg.faults], dtype=np.int64)
+    lams = np.array([e.efficiency for e in cfg.faults], dtype=float).reshape(-1, 6)
+    return times, agents, lams
+
+
+# ----------------------------------------------------------------------------------------
+# One copy's arrays, and its step
+# ----------------------------------------------------------------------------------------
+class PlantArrays(NamedTuple):
+    """Every array one copy's step reads or advances (numba takes the tuple as one argument).
+
+    - ``params`` (PLANT_PARAMS.size(N),): constants (:func:`pack_constants`), read only;
+    - ``traj`` (T,): the trajectory vector (entry 0 its kind), read only (a GIVEN kind is written
+      by the caller before each step);
+    - ``faults`` (F, FAULT_EVENT.size): the fault schedule (:func:`pack_fault_events`), read only;
+    - ``state`` (PLANT_STATE.size(N),): x, the fault cursor and Lambda, advanced by each step.
+    """
+
+    params: np.ndarray
+    traj: np.ndarray
+    faults: np.ndarray
+    state: np.ndarray
+
+
+def plant_arrays(cfg) -> PlantArrays:
+    """Fresh :class:`PlantArrays` of a config (state zero: call :func:`begin_episode` first)."""
+    return PlantArrays(pack_constants(cfg), pack_trajectory_vector(cfg), pack_fault_events(cfg),
+                       PLANT_STATE.zeros(cfg.n_agents))
+
+
+@njit_inline
+def _apply_faults(t: float, faults: np.ndarray, state: np.ndarray) -> None:
+    """Apply every pending fault event due at or before time t to Lambda in ``state`` (and move
+    its fault cursor past them)."""
+    f = int(state[_S_CURSOR])
+    while f < faults.shape[0] and faults[f, _F_TIME] <= t:
+        o = _S_LAM + 6 * int(faults[f, _F_AGENT])
         for j in range(6):
-            lam[a, j] = fault_lams[f, j]
-        next_fault[0] += 1
+            state[o + j] = faults[f, _F_EFF + j]
+        f += 1
+    state[_S_CURSOR] = f
 
 
 @njit_inline
@@ -218,57 +415,41 @@ def _accumulate6(wr: np.ndarray, r: int, wgt: float, first: bool, a0: float, a1:
 
 
 @njit_inline
-def env_step(
-    x: np.ndarray, wr: np.ndarray, lam: np.ndarray, params: np.ndarray, k: int,
-    fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, next_fault: np.ndarray,
-    z: np.ndarray, ref_given: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray, work: np.ndarray,
-) -> int:
-    """One environment step from t_k = k dt to t_{k+1} for the commands in rows 0..N-1 of ``wr``
-    (4 N, 6), with the packed constants ``params`` (:func:`pack_params`), writing into
-    preallocated outputs (``work`` (>= :data:`STEP_WORK`,) is scratch).
+def _noise_std(params: np.ndarray) -> tuple:
+    return (params[_P_NOISE], params[_P_NOISE + 1], params[_P_NOISE + 2], params[_P_NOISE + 3])
 
-    - Faults due at or before a time are applied to ``lam`` (N, 6) (in place; ``next_fault[0]``
-      is the index of the next pending event; ``fault_times`` sorted, ``fault_agents`` int,
-      ``fault_lams`` (F, 6)). A period that contains a fault time is integrated in pieces, so
-      each fault acts exactly at its time; the reported wrenches of such a period are the
-      duration-weighted means of the pieces.
-    - ``x`` is advanced in place, unless the new state is not finite (then x is left as it was).
-    - Reference at t_{k+1}: the lemniscate of the parameters (if they carry one) or ``ref_given``.
-    - ``obs_out`` (N, OBS_DIM) <- the agents' observations at t_{k+1} (measurement noise from the
-      standard normal draws ``z`` (12,)); rows N..3N-1 of ``wr`` <- produced and delivered
-      wrenches; ``diag_out`` (DIAG_DIM,) <- true errors and the effort ``sum_i u_i^2 . inv_scale2``.
 
-    Returns 0 on success, 1 if the state became non-finite.
-    """
+@njit_inline
+def _advance(plant: PlantArrays, k: int, z: np.ndarray, wr: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray,
+             work: np.ndarray) -> int:
+    """The physics of one step from t_k = k dt to t_{k+1} for the commands in rows 0..N-1 of ``wr``
+    (4 N, 6) (see :func:`plant_step`). Returns 0, or 1 if the new state is not finite (then x is
+    left as it was; faults and outputs are still updated)."""
+    params, faults, state = plant.params, plant.faults, plant.state
     n = obs_out.shape[0]
-    dt = params[P_DT]
-    n_sub = int(params[P_NSUB])
-    mode = int(params[P_MODE])
-    lim_o = P_AGENTS  # limits (N * 6) and grasp points (N * 3), flat in params
-    grasp_o = P_AGENTS + 6 * n
-    body = (params[P_MASS], (params[P_RB], params[P_RB + 1], params[P_RB + 2]),
-            (params[P_IC], params[P_IC + 1], params[P_IC + 2], params[P_IC + 3], params[P_IC + 4], params[P_IC + 5],
-             params[P_IC + 6], params[P_IC + 7], params[P_IC + 8]),
-            (params[P_ICINV], params[P_ICINV + 1], params[P_ICINV + 2], params[P_ICINV + 3], params[P_ICINV + 4],
-             params[P_ICINV + 5], params[P_ICINV + 6], params[P_ICINV + 7], params[P_ICINV + 8]))
+    dt = params[_P_DT]
+    n_sub = int(params[_P_NSUB])
+    mode = int(params[_P_MODE])
+    body = (params[_P_MASS], (params[_P_COM], params[_P_COM + 1], params[_P_COM + 2]),
+            (params[_P_IC], params[_P_IC + 1], params[_P_IC + 2], params[_P_IC + 3], params[_P_IC + 4], params[_P_IC + 5],
+             params[_P_IC + 6], params[_P_IC + 7], params[_P_IC + 8]),
+            (params[_P_ICINV], params[_P_ICINV + 1], params[_P_ICINV + 2], params[_P_ICINV + 3], params[_P_ICINV + 4],
+             params[_P_ICINV + 5], params[_P_ICINV + 6], params[_P_ICINV + 7], params[_P_ICINV + 8]))
     tol = 1e-9 * dt
     t0 = k * dt
     t1 = (k + 1) * dt
-    n_faults = fault_times.shape[0]
-    # scratch: next state (13) | RK4 (RK4_WORK) | reference (REF_DIM)
-    xo = 0
-    rko = 13
-    refo = 13 + RK4_WORK
-    rk = work[rko : rko + RK4_WORK]
+    n_faults = faults.shape[0]
+    rk = work[_W_RK4 : _W_RK4 + RK4_WORK]
     for i in range(13):
-        work[xo + i] = x[i]
+        work[_W_X + i] = state[_S_X + i]
     t = t0
     first = True
     while True:
-        _apply_faults(t + tol, fault_times, fault_agents, fault_lams, lam, next_fault)
+        _apply_faults(t + tol, faults, state)
         t_end = t1
-        if next_fault[0] < n_faults and fault_times[next_fault[0]] < t1 - tol:
-            t_end = fault_times[next_fault[0]]
+        f = int(state[_S_CURSOR])
+        if f < n_faults and faults[f, _F_TIME] < t1 - tol:
+            t_end = faults[f, _F_TIME]
         h = t_end - t
         ns = max(1, int(round(n_sub * h / dt)))
         wgt = h / (t1 - t0)  # weights sum to 1: exactly 1.0 for an undivided period
@@ -277,132 +458,162 @@ def env_step(
         # as much as its arithmetic)
         load = ZERO_LOAD
         for i in range(n):
-            lo = lim_o + 6 * i
-            p0, d0 = actuate1(wr[i, 0], params[lo], lam[i, 0], mode)
-            p1, d1 = actuate1(wr[i, 1], params[lo + 1], lam[i, 1], mode)
-            p2, d2 = actuate1(wr[i, 2], params[lo + 2], lam[i, 2], mode)
-            p3, d3 = actuate1(wr[i, 3], params[lo + 3], lam[i, 3], mode)
-            p4, d4 = actuate1(wr[i, 4], params[lo + 4], lam[i, 4], mode)
-            p5, d5 = actuate1(wr[i, 5], params[lo + 5], lam[i, 5], mode)
-            g = grasp_o + 3 * i
+            lo = _P_AGENT0 + _P_AGENT * i + _A_LIMIT
+            la = _S_LAM + 6 * i
+            p0, d0 = actuate1(wr[i, 0], params[lo], state[la], mode)
+            p1, d1 = actuate1(wr[i, 1], params[lo + 1], state[la + 1], mode)
+            p2, d2 = actuate1(wr[i, 2], params[lo + 2], state[la + 2], mode)
+            p3, d3 = actuate1(wr[i, 3], params[lo + 3], state[la + 3], mode)
+            p4, d4 = actuate1(wr[i, 4], params[lo + 4], state[la + 4], mode)
+            p5, d5 = actuate1(wr[i, 5], params[lo + 5], state[la + 5], mode)
+            g = _P_AGENT0 + _P_AGENT * i + _A_GRASP
             load = load_add(load, params[g], params[g + 1], params[g + 2], d0, d1, d2, d3, d4, d5)
             _accumulate6(wr, n + i, wgt, first, p0, p1, p2, p3, p4, p5)
             _accumulate6(wr, 2 * n + i, wgt, first, d0, d1, d2, d3, d4, d5)
-        integrate_inplace(work[xo : xo + 13], h, ns, body, load, rk)
+        integrate_inplace(work[_W_X : _W_X + 13], h, ns, body, load, rk)
         first = False
         t = t_end
         if t_end >= t1 - tol:
             break
-    _apply_faults(t1 + tol, fault_times, fault_agents, fault_lams, lam, next_fault)
+    _apply_faults(t1 + tol, faults, state)
     status = 0
     for i in range(13):
-        if not np.isfinite(work[xo + i]):
+        if not np.isfinite(work[_W_X + i]):
             status = 1
             break
     if status == 0:
         for i in range(13):
-            x[i] = work[xo + i]
-    ref = work[refo : refo + REF_DIM]
-    if params[P_HAS_TRAJ] != 0.0:
-        lemniscate_into(t1, params[P_TRAJ : P_TRAJ + 20], ref)
-    else:
-        for j in range(REF_DIM):
-            ref[j] = ref_given[j]
-    noise_std = (params[P_NOISE], params[P_NOISE + 1], params[P_NOISE + 2], params[P_NOISE + 3])
-    observe_into(t1, x, noise_std, z, ref, wr, n, obs_out, diag_out)
+            state[_S_X + i] = work[_W_X + i]
+    ref = work[_W_REF : _W_REF + REF_DIM]
+    reference_into(k + 1, t1, plant.traj, ref)
+    observe_into(t1, state[_S_X : _S_X + 13], _noise_std(params), z, ref, wr, n, obs_out, diag_out)
     effort = 0.0
     for i in range(n):
         for j in range(6):
-            effort += wr[n + i, j] * wr[n + i, j] * params[P_INV_SCALE2 + j]
-    diag_out[8] = effort
+            effort += wr[n + i, j] * wr[n + i, j] * params[_P_INV_SCALE2 + j]
+    diag_out[_D_EFFORT] = effort
     return status
 
 
-# ----------------------------------------------------------------------------------------
-# One step of one environment: the function every caller uses
-# ----------------------------------------------------------------------------------------
-#: Termination codes of :func:`step_outcome` / :func:`transition` (0: the episode goes on).
+#: Termination codes of :func:`plant_step` (0: the episode goes on; < 0: a refused action).
 TERM_NONFINITE, TERM_POSITION, TERM_SPEED = 1, 2, 3
-
-# Packed constant parameters of one environment (:func:`pack_params`), float64:
-P_DT, P_NSUB, P_MODE, P_NORMALIZED, P_MAX_POS, P_MAX_SPEED = 0, 1, 2, 3, 4, 5
-P_RW = 6  # 3: reward weights over scales (w_p / s_p, w_o / s_o, w_u / N)
-P_MASS = 9
-P_RB = 10  # 3: centre of mass seen from P
-P_IC = 13  # 9: inertia about the CoM, row-major
-P_ICINV = 22  # 9: its inverse
-P_SCALE = 31  # 6: action scale per axis (normalized actions)
-P_INV_SCALE2 = 37  # 6: 1 / scale^2 (effort term)
-P_NOISE = 43  # 4: sensor noise std
-P_HAS_TRAJ = 47  # 1.0: the Lemniscate of P_TRAJ is evaluated in the step; 0.0: ref_given
-P_TRAJ = 48  # 20: Lemniscate.packed
-P_AGENTS = 68  # then limits (N * 6, row-major), grasp points (N * 3, row-major)
-
-
-def param_dim(n_agents: int) -> int:
-    """Length of the packed parameter vector for N agents."""
-    return P_AGENTS + 9 * n_agents
-
-
-def pack_params(cfg) -> np.ndarray:
-    """The constant plant data of a :class:`coopmanip_env.scenario.ScenarioConfig`, packed (``P_*``)."""
-    n = cfg.n_agents
-    p = np.zeros(param_dim(n))
-    p[P_DT] = cfg.dt
-    p[P_NSUB] = cfg.physics_substeps
-    p[P_MODE] = SATURATION_MODES[cfg.saturation_mode]
-    p[P_NORMALIZED] = 1.0 if cfg.action_mode == "normalized" else 0.0
-    p[P_MAX_POS] = cfg.max_position_error
-    p[P_MAX_SPEED] = cfg.max_speed
-    wp, wo, wu = cfg.reward_weights
-    sp, so = cfg.reward_scales
-    p[P_RW : P_RW + 3] = (wp / sp, wo / so, wu / n)
-    m, r_b, Ic, Ic_inv = com_form(np.ascontiguousarray(cfg.theta))
-    p[P_MASS] = m
-    p[P_RB : P_RB + 3] = r_b
-    p[P_IC : P_IC + 9] = Ic.ravel()
-    p[P_ICINV : P_ICINV + 9] = Ic_inv.ravel()
-    scale = np.repeat(np.asarray(cfg.action_scale, dtype=float), 3)
-    p[P_SCALE : P_SCALE + 6] = scale
-    p[P_INV_SCALE2 : P_INV_SCALE2 + 6] = 1.0 / scale**2
-    p[P_NOISE : P_NOISE + 4] = cfg.noise_std
-    if isinstance(cfg.trajectory, Lemniscate):
-        p[P_HAS_TRAJ] = 1.0
-        p[P_TRAJ : P_TRAJ + 20] = cfg.trajectory.packed
-    p[P_AGENTS : P_AGENTS + 6 * n] = np.asarray(cfg.limits, dtype=float).ravel()
-    p[P_AGENTS + 6 * n : P_AGENTS + 9 * n] = np.asarray(cfg.grasp_array, dtype=float).ravel()
-    return p
-
-
-def pack_faults(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The fault schedule of a config (sorted by time): (times (F,), agents (F,) int, efficiencies (F, 6))."""
-    times = np.array([e.time for e in cfg.faults], dtype=float)
-    agents = np.array([e.agent for e in cfg.faults], dtype=np.int64)
-    lams = np.array([e.efficiency for e in cfg.faults], dtype=float).reshape(-1, 6)
-    return times, agents, lams
 
 
 @njit_inline
-def step_outcome(status: int, diag: np.ndarray, x: np.ndarray, params: np.ndarray) -> tuple:
+def step_outcome(status: int, diag: np.ndarray, state: np.ndarray, params: np.ndarray) -> tuple:
     """(termination code, team reward) after a step.
 
     Code: TERM_NONFINITE if the state is not finite (``status != 0``), else TERM_POSITION if
     the true |p~| exceeds max_position_error, else TERM_SPEED if |v| or |w| exceeds max_speed,
     else 0. Reward ``-(w_p/s_p |p~| + w_o/s_o |sigma~| + w_u/N effort)``.
     """
-    p_err = diag[0]
+    p_err = diag[_D_POS]
     code = 0
     if status != 0:
         code = TERM_NONFINITE
-    elif p_err > params[P_MAX_POS]:
+    elif p_err > params[_P_MAX_POS]:
         code = TERM_POSITION
     else:
-        sv = np.sqrt(x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        sw = np.sqrt(x[10] * x[10] + x[11] * x[11] + x[12] * x[12])
-        if max(sv, sw) > params[P_MAX_SPEED]:
+        x = _S_X
+        sv = np.sqrt(state[x + 7] * state[x + 7] + state[x + 8] * state[x + 8] + state[x + 9] * state[x + 9])
+        sw = np.sqrt(state[x + 10] * state[x + 10] + state[x + 11] * state[x + 11] + state[x + 12] * state[x + 12])
+        if max(sv, sw) > params[_P_MAX_SPEED]:
             code = TERM_SPEED
-    r = -(params[P_RW] * p_err + params[P_RW + 1] * diag[1] + params[P_RW + 2] * diag[8])
+    r = -(params[_P_RW] * p_err + params[_P_RW + 1] * diag[_D_ORI] + params[_P_RW + 2] * diag[_D_EFFORT])
     return code, r
+
+
+@njit_inline
+def plant_step(
+    plant: PlantArrays, k: int, u: np.ndarray, z: np.ndarray, wrenches_out: np.ndarray, obs_out: np.ndarray,
+    diag_out: np.ndarray, work: np.ndarray,
+) -> tuple:
+    """One control step of one copy, from t_k = k dt to t_{k+1}: the function every caller uses.
+
+    - ``u`` (N, 6): the actions (raw wrenches [N, N m], or normalized ones, clipped to [-1, 1] and
+      scaled by the action scale). If a row is not finite, returns ``(-1 - i, 0.0)`` for the
+      first such agent i and changes nothing.
+    - ``z`` (12,): standard normal draws of the measurement noise at t_{k+1}.
+    - ``plant.state`` advanced in place: faults due by t_{k+1} applied to Lambda (a period that
+      contains a fault time is integrated in pieces, so each fault acts exactly at its time; the
+      reported wrenches of such a period are the duration-weighted means of the pieces); x
+      integrated by RK4, unless the new state is not finite (then x keeps its last finite value).
+    - ``wrenches_out`` (4 N, 6) <- four blocks of N rows: commanded, produced (saturated, before
+      the efficiency), delivered, dead zone (commanded - produced); ``obs_out`` (N, OBS_DIM) <-
+      the agents' observations at t_{k+1}; ``diag_out`` (DIAG_DIM,) <- the true errors after the
+      step and the effort ``sum_i produced_i^2 . inv_scale2``; ``work`` (>= STEP_WORK,) scratch.
+
+    Returns ``(code, reward)``: code < 0 a refused action (above), 0 running, or
+    :data:`TERM_NONFINITE` / :data:`TERM_POSITION` / :data:`TERM_SPEED`; the shared team reward.
+    Allocates nothing, and is inlined into its compiled callers.
+    """
+    params = plant.params
+    n = u.shape[0]
+    for i in range(n):
+        for j in range(6):
+            if not np.isfinite(u[i, j]):
+                return -1 - i, 0.0
+    if params[_P_NORMALIZED] != 0.0:
+        for i in range(n):
+            for j in range(6):
+                wrenches_out[i, j] = min(max(u[i, j], -1.0), 1.0) * params[_P_SCALE + j]
+    else:
+        for i in range(n):
+            for j in range(6):
+                wrenches_out[i, j] = u[i, j]
+    status = _advance(plant, k, z, wrenches_out, obs_out, diag_out, work)
+    for i in range(n):
+        for j in range(6):
+            wrenches_out[3 * n + i, j] = wrenches_out[i, j] - wrenches_out[n + i, j]
+    return step_outcome(status, diag_out, plant.state, params)
+
+
+@njit
+def begin_episode(plant: PlantArrays, x0: np.ndarray, z: np.ndarray, wrenches_out: np.ndarray, obs_out: np.ndarray,
+                  diag_out: np.ndarray, work: np.ndarray) -> None:
+    """Start an episode at t = 0 from the rigid-body state ``x0`` (13,): Lambda <- the initial
+    efficiencies, the faults due at t = 0 applied, then the observations at t = 0 (noise draws
+    ``z`` (12,)) into ``obs_out`` (N, OBS_DIM), the true errors into ``diag_out`` (effort 0),
+    zeros into ``wrenches_out`` (4 N, 6) (nothing has been commanded yet)."""
+    params, state = plant.params, plant.state
+    n = obs_out.shape[0]
+    for i in range(13):
+        state[_S_X + i] = x0[i]
+    for i in range(n):
+        for j in range(6):
+            state[_S_LAM + 6 * i + j] = params[_P_AGENT0 + _P_AGENT * i + _A_EFF0 + j]
+    state[_S_CURSOR] = 0.0
+    _apply_faults(1e-9 * params[_P_DT], plant.faults, state)
+    for i in range(wrenches_out.shape[0]):
+        for j in range(6):
+            wrenches_out[i, j] = 0.0
+    ref = work[_W_REF : _W_REF + REF_DIM]
+    reference_into(0, 0.0, plant.traj, ref)
+    observe_into(0.0, state[_S_X : _S_X + 13], _noise_std(params), z, ref, wrenches_out, 0, obs_out, diag_out)
+    diag_out[_D_EFFORT] = 0.0
+
+
+@njit
+def reference_at(k: int, t: float, traj: np.ndarray) -> np.ndarray:
+    """The packed reference (REF_DIM,) at step k / time t of a trajectory vector (a new array)."""
+    out = np.empty(REF_DIM)
+    reference_into(k, t, traj, out)
+    return out
+
+
+@njit
+def apply_faults(plant: PlantArrays, t: float) -> None:
+    """Apply the fault events of ``plant`` due at or before time t [s] (the rule of every step)."""
+    _apply_faults(t + 1e-9 * plant.params[_P_DT], plant.faults, plant.state)
+
+
+# ----------------------------------------------------------------------------------------
+# Former interface (separate arrays), kept for compiled callers not yet on plant_step
+# ----------------------------------------------------------------------------------------
+def pack_params(cfg) -> np.ndarray:
+    """:func:`pack_constants` followed by the trajectory vector: the packed constants that
+    :func:`transition` reads (its first entry is still dt)."""
+    return np.concatenate([pack_constants(cfg), pack_trajectory_vector(cfg)])
 
 
 @njit_inline
@@ -412,41 +623,39 @@ def transition_into(
     u_in: np.ndarray, z: np.ndarray, ref_given: np.ndarray, wrenches: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray,
     work: np.ndarray,
 ) -> tuple:
-    """One control step of one environment (packed parameters ``params``, :func:`pack_params`),
-    with the scratch vector ``work`` (>= :data:`STEP_WORK`,): no allocation, and inlined into
-    its compiled callers (saves a call with 15 array arguments per copy and step).
-
-    - ``u_in`` (N, 6): the actions. If a row is not finite, returns ``(-1 - i, 0.0)`` for the
-      first such agent i and changes nothing.
-    - ``wrenches`` (4 N, 6) <- four blocks of N rows: commanded (``u_in`` for raw actions,
-      ``clip(u_in, -1, 1) * scale`` for normalized ones), produced, delivered, dead zone
-      (commanded - produced). (One 2-D array: its rows are what the environment's infos show.)
-    - :func:`env_step` with those commands: x, lam, next_fault updated in place (the fault
-      schedule of :func:`pack_faults`), ``obs_out`` (N, OBS_DIM) and
-      ``diag_out`` (DIAG_DIM,) written; ``z`` (12,) the measurement noise draws, ``ref_given``
-      (REF_DIM,) the reference at t_{k+1} when the parameters carry no Lemniscate.
-
-    Returns ``(code, reward)`` of :func:`step_outcome`.
-    """
+    """:func:`plant_step` on separate arrays: ``params`` of :func:`pack_params`,
+    x (13,), lam (N, 6), next_fault (1,) int (all advanced in place), the fault schedule of
+    :func:`pack_faults` (padding events at t = inf never fire), ``ref_given`` (REF_DIM,) the
+    reference at t_{k+1} for a GIVEN trajectory. Same results as :func:`plant_step` (it calls it),
+    at the cost of packing the arrays at every step: new code calls :func:`plant_step`."""
     n = u_in.shape[0]
+    P = _P_AGENT0 + _P_AGENT * n
+    state = np.empty(_S_LAM + 6 * n)
+    for i in range(13):
+        state[_S_X + i] = x[i]
+    state[_S_CURSOR] = next_fault[0]
     for i in range(n):
         for j in range(6):
-            if not np.isfinite(u_in[i, j]):
-                return -1 - i, 0.0
-    if params[P_NORMALIZED] != 0.0:
-        for i in range(n):
-            for j in range(6):
-                wrenches[i, j] = min(max(u_in[i, j], -1.0), 1.0) * params[P_SCALE + j]
-    else:
-        for i in range(n):
-            for j in range(6):
-                wrenches[i, j] = u_in[i, j]
-    status = env_step(x, wrenches, lam, params, k, fault_times, fault_agents, fault_lams, next_fault, z, ref_given,
-                      obs_out, diag_out, work)
+            state[_S_LAM + 6 * i + j] = lam[i, j]
+    F = fault_times.shape[0]
+    faults = np.empty((F, FAULT_DIM))
+    for f in range(F):
+        faults[f, _F_TIME] = fault_times[f]
+        faults[f, _F_AGENT] = fault_agents[f]
+        for j in range(6):
+            faults[f, _F_EFF + j] = fault_lams[f, j]
+    traj = params[P:].copy()
+    if traj[0] == TRAJ_GIVEN:
+        for j in range(REF_DIM):
+            traj[1 + j] = ref_given[j]
+    code, r = plant_step(PlantArrays(params[:P], traj, faults, state), k, u_in, z, wrenches, obs_out, diag_out, work)
+    for i in range(13):
+        x[i] = state[_S_X + i]
+    next_fault[0] = int(state[_S_CURSOR])
     for i in range(n):
         for j in range(6):
-            wrenches[3 * n + i, j] = wrenches[i, j] - wrenches[n + i, j]
-    return step_outcome(status, diag_out, x, params)
+            lam[i, j] = state[_S_LAM + 6 * i + j]
+    return code, r
 
 
 @njit
@@ -455,10 +664,6 @@ def transition(
     fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, k: int,
     u_in: np.ndarray, z: np.ndarray, ref_given: np.ndarray, wrenches: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray,
 ) -> tuple:
-    """One control step of one environment: :func:`transition_into` with its own scratch vector.
-
-    The function the PettingZoo environment and the closed-loop runner call; the batched
-    environment calls :func:`transition_into` (same arithmetic) with per-copy scratch.
-    """
+    """:func:`transition_into` with its own scratch vector."""
     return transition_into(params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, u_in, z, ref_given,
                            wrenches, obs_out, diag_out, np.empty(STEP_WORK))
