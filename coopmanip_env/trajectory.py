@@ -234,7 +234,7 @@ class Lemniscate:
         return _reference_of_P(c, vc, ac, R, self.turns * phid * z, self.turns * phidd * z,
                                np.asarray(self.centre_offset, dtype=float))
 
-    def scaled(self, factor: float) -> "Lemniscate":
+    def scaled(self, factor: float) -> Lemniscate:
         """The same path with ``size`` (and ``height``) multiplied by ``factor`` (demand scans)."""
         return replace(self, size=self.size * factor, height=self.height * factor)
 
@@ -315,7 +315,7 @@ class Circle:
         return _reference_of_P(c, d_c * phid, dd_c * phid**2 + d_c * phidd, R, self.turns * phid * z,
                                self.turns * phidd * z, np.asarray(self.centre_offset, dtype=float))
 
-    def scaled(self, factor: float) -> "Circle":
+    def scaled(self, factor: float) -> Circle:
         """The same circle with ``radius`` multiplied by ``factor`` (demand scans)."""
         return replace(self, radius=self.radius * factor)
 
@@ -399,12 +399,12 @@ class PointToPoint:
         return _reference_of_P((1.0 - s) * start + s * end, sd * (end - start), sdd * (end - start), R,
                                sd * self.angle * u, sdd * self.angle * u, np.asarray(self.centre_offset, dtype=float))
 
-    def scaled(self, factor: float) -> "PointToPoint":
+    def scaled(self, factor: float) -> PointToPoint:
         """The same move with the displacement ``end - start`` and the ``angle`` multiplied by
         ``factor`` (demand scans)."""
         start = np.asarray(self.start, dtype=float)
         end = start + factor * (np.asarray(self.end, dtype=float) - start)
-        return replace(self, end=tuple(float(e) for e in end), angle=self.angle * factor)
+        return replace(self, end=(float(end[0]), float(end[1]), float(end[2])), angle=self.angle * factor)
 
 
 #: The trajectories whose closed form the compiled kernel evaluates (others are tabulated).

@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from coopmanip_env.trajectory import Circle, Lemniscate, PointToPoint, Reference, Trajectory, TrajectoryError
+from coopmanip_env.trajectory import (
+    Circle,
+    Lemniscate,
+    PointToPoint,
+    Reference,
+    Trajectory,
+    TrajectoryError,
+)
 
 TRAJ = Lemniscate(size=2.0, period=100.0, turns=3.0, ramp_time=10.0, height=0.3, path_centre=(0.5, -1.0, 2.0),
                   R0=tuple(map(tuple, Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix())))
@@ -131,7 +138,7 @@ def test_geometric_centre_traces_the_eight():
     c0 = np.asarray(TRAJ.path_centre)
     co = np.asarray(TRAJ.centre_offset)
     ts = np.linspace(TRAJ.ramp_time, TRAJ.ramp_time + TRAJ.period, 2001)
-    centres = np.array([(lambda r: r.p + r.R @ co)(TRAJ.evaluate(t)) for t in ts]) - c0
+    centres = np.array([r.p + r.R @ co for r in map(TRAJ.evaluate, ts)]) - c0
     x, y, z = centres.T
     np.testing.assert_allclose(y**2, x**2 * (1 - x**2 / a**2), atol=1e-12)  # Gerono's lemniscate
     np.testing.assert_allclose(z, TRAJ.height / a * x, atol=1e-12)  # out-of-plane part rides along x
