@@ -116,8 +116,13 @@ def _reference_of_P(c: np.ndarray, vc: np.ndarray, ac: np.ndarray, R: np.ndarray
     attitude (R, w, alpha): P = c - d with the body-fixed d = R r_gc, so
     v = dc/dt - w x d and a = d^2c/dt^2 - alpha x d - w x (w x d)."""
     d = R @ centre_offset
-    wd = np.cross(w, d)
-    return Reference(c - d, R, vc - wd, w, ac - np.cross(alpha, d) - np.cross(w, wd), alpha)
+    wd = _cross(w, d)
+    return Reference(c - d, R, vc - wd, w, ac - _cross(alpha, d) - _cross(w, wd), alpha)
+
+
+def _cross(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """x x y of two 3-vectors (np.cross costs ~10x more on 3-vectors)."""
+    return np.array([x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]])
 
 
 def _check_positive(owner: str, name: str, val: Any) -> None:
