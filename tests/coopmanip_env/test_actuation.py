@@ -8,6 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from coopmanip_env.compiled.actuation import SATURATION_MODES, Hbar, Hbar_solve, Y_r, Y_rho, actuate, grasp_map, rho_from
 
+pytestmark = pytest.mark.kernel  # also run as plain Python and with checked views: tests/test_checked_kernels.py
+
 
 def sk(a):
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
