@@ -32,11 +32,11 @@ from coopmanip_env.compiled.dynamics import (
 )
 from coopmanip_env.compiled.jit import njit, njit_inline
 from coopmanip_env.compiled.layout import Layout
-from coopmanip_env.compiled.linalg import mm9, rot9, t9
-from coopmanip_env.compiled.rotations import mrp9, quat_exp4, quat_to_rot9
-from coopmanip_env.compiled.trajectories import lemniscate_into
+from coopmanip_env.compiled.linalg import mm9, rot9
+from coopmanip_env.compiled.rotations import mrp9, quat_exp4, quat_to_rot9, rotation_error9
+from coopmanip_env.compiled.trajectories import REF_DIM, REFERENCE, reference_into
 from coopmanip_env.observation import OBS_DIM
-from coopmanip_env.trajectory import Lemniscate
+from coopmanip_env.trajectory import pack_trajectory
 
 #: Standard normal draws used by :func:`sense` per measurement.
 NOISE_DIM = 12
@@ -48,7 +48,7 @@ NOISE_DIM = 12
 @njit_inline
 def tracking_errors9(p: tuple, R: tuple, v: tuple, w: tuple, p_ref: tuple, R_ref: tuple, v_ref: tuple, w_ref: tuple) -> tuple:
     """:func:`tracking_errors` on tuples (3-vectors, row-major 3x3): (p~, sigma~, v~, w~) as a 12-tuple."""
-    Rt = mm9(R, t9(R_ref))  # R R_ref^T
+    Rt = rotation_error9(R, R_ref)  # R R_ref^T
     s0, s1, s2 = mrp9(Rt)
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = Rt
     return (
@@ -214,9 +214,8 @@ DIAG = Layout("step diagnostics", [("position_error", 1), ("orientation_error", 
 DIAG_DIM = DIAG.size()
 DIAG_SLICES = {name: (DIAG[name].offset if DIAG[name].size == 1 else DIAG[name].slice) for name in DIAG.names}
 
-#: Packed reference (24,) = p (3), R (9, row-major), v (3), w (3), a (3), alpha (3).
-REF = Layout("reference", [("p", 3), ("R", (3, 3)), ("v", 3), ("w", 3), ("a", 3), ("alpha", 3)])
-REF_DIM = REF.size()
+#: Packed reference (REF_DIM,): the layout of :mod:`coopmanip_env.compiled.trajectories`.
+REF = REFERENCE
 
 #: Scratch of one step (:func:`plant_step`), the same for any number of agents.
 STEP_SCRATCH = Layout("plant step scratch", [("x_next", 13), ("rk4", RK4_WORK), ("ref", REF_DIM)])
@@ -269,37 +268,6 @@ def param_dim(n_agents: int) -> int:
 def state_dim(n_agents: int) -> int:
     """Length of the packed state vector for N agents."""
     return PLANT_STATE.size(n_agents)
-
-
-# ----------------------------------------------------------------------------------------
-# The reference trajectory vector
-# ----------------------------------------------------------------------------------------
-#: Kind codes (entry 0 of a trajectory vector). GIVEN: entries 1..24 hold the packed reference
-#: at the next control instant, written by the caller before each step (a trajectory the compiled
-#: layer cannot evaluate); LEMNISCATE: entries 1..20 are :attr:`Lemniscate.packed`.
-TRAJ_GIVEN, TRAJ_LEMNISCATE = 0.0, 1.0
-TRAJ_DIM = 1 + max(REF_DIM, 20)
-
-
-def pack_trajectory_vector(cfg) -> np.ndarray:
-    """The trajectory vector of a config (entry 0: its kind code; see :data:`TRAJ_GIVEN`)."""
-    traj = np.zeros(TRAJ_DIM)
-    if isinstance(cfg.trajectory, Lemniscate):
-        traj[0] = TRAJ_LEMNISCATE
-        traj[1:21] = cfg.trajectory.packed
-    else:
-        traj[0] = TRAJ_GIVEN
-    return traj
-
-
-@njit_inline
-def reference_into(k: int, t: float, traj: np.ndarray, out: np.ndarray) -> None:
-    """The packed reference (REF_DIM,) at step k (time t = k dt) into ``out``."""
-    if traj[0] == TRAJ_LEMNISCATE:
-        lemniscate_into(t, traj[1:21], out)
-    else:
-        for j in range(REF_DIM):
-            out[j] = traj[1 + j]
 
 
 # ----------------------------------------------------------------------------------------
@@ -368,8 +336,8 @@ class PlantArrays(NamedTuple):
     """Every array one copy's step reads or advances (numba takes the tuple as one argument).
 
     - ``params`` (PLANT_PARAMS.size(N),): constants (:func:`pack_constants`), read only;
-    - ``traj`` (T,): the trajectory vector (entry 0 its kind), read only (a GIVEN kind is written
-      by the caller before each step);
+    - ``traj`` (T,): the packed trajectory (:func:`coopmanip_env.trajectory.pack_trajectory`:
+      entry 0 its kind code, :func:`coopmanip_env.compiled.trajectories.reference_into`), read only;
     - ``faults`` (F, FAULT_EVENT.size): the fault schedule (:func:`pack_fault_events`), read only;
     - ``state`` (PLANT_STATE.size(N),): x, the fault cursor and Lambda, advanced by each step.
     """
@@ -380,9 +348,11 @@ class PlantArrays(NamedTuple):
     state: np.ndarray
 
 
-def plant_arrays(cfg) -> PlantArrays:
-    """Fresh :class:`PlantArrays` of a config (state zero: call :func:`begin_episode` first)."""
-    return PlantArrays(pack_constants(cfg), pack_trajectory_vector(cfg), pack_fault_events(cfg),
+def plant_arrays(cfg, n_steps: int | None = None) -> PlantArrays:
+    """Fresh :class:`PlantArrays` of a config for runs of at most ``n_steps`` steps (default
+    ``cfg.n_steps``; the horizon of a tabulated trajectory); state zero: call :func:`begin_episode`."""
+    n_steps = cfg.n_steps if n_steps is None else int(n_steps)
+    return PlantArrays(pack_constants(cfg), pack_trajectory(cfg.trajectory, cfg.dt, n_steps), pack_fault_events(cfg),
                        PLANT_STATE.zeros(cfg.n_agents))
 
 
@@ -417,6 +387,12 @@ def _accumulate6(wr: np.ndarray, r: int, wgt: float, first: bool, a0: float, a1:
 @njit_inline
 def _noise_std(params: np.ndarray) -> tuple:
     return (params[_P_NOISE], params[_P_NOISE + 1], params[_P_NOISE + 2], params[_P_NOISE + 3])
+
+
+@njit_inline
+def is_noisy(params: np.ndarray) -> bool:
+    """True when some sensor noise std of the packed constants is positive (the copy draws noise)."""
+    return params[_P_NOISE] > 0.0 or params[_P_NOISE + 1] > 0.0 or params[_P_NOISE + 2] > 0.0 or params[_P_NOISE + 3] > 0.0
 
 
 @njit_inline
@@ -594,14 +570,6 @@ def begin_episode(plant: PlantArrays, x0: np.ndarray, z: np.ndarray, wrenches_ou
 
 
 @njit
-def reference_at(k: int, t: float, traj: np.ndarray) -> np.ndarray:
-    """The packed reference (REF_DIM,) at step k / time t of a trajectory vector (a new array)."""
-    out = np.empty(REF_DIM)
-    reference_into(k, t, traj, out)
-    return out
-
-
-@njit
 def apply_faults(plant: PlantArrays, t: float) -> None:
     """Apply the fault events of ``plant`` due at or before time t [s] (the rule of every step)."""
     _apply_faults(t + 1e-9 * plant.params[_P_DT], plant.faults, plant.state)
@@ -613,7 +581,7 @@ def apply_faults(plant: PlantArrays, t: float) -> None:
 def pack_params(cfg) -> np.ndarray:
     """:func:`pack_constants` followed by the trajectory vector: the packed constants that
     :func:`transition` reads (its first entry is still dt)."""
-    return np.concatenate([pack_constants(cfg), pack_trajectory_vector(cfg)])
+    return np.concatenate([pack_constants(cfg), pack_trajectory(cfg.trajectory, cfg.dt, cfg.n_steps)])
 
 
 @njit_inline
@@ -625,8 +593,8 @@ def transition_into(
 ) -> tuple:
     """:func:`plant_step` on separate arrays: ``params`` of :func:`pack_params`,
     x (13,), lam (N, 6), next_fault (1,) int (all advanced in place), the fault schedule of
-    :func:`pack_faults` (padding events at t = inf never fire), ``ref_given`` (REF_DIM,) the
-    reference at t_{k+1} for a GIVEN trajectory. Same results as :func:`plant_step` (it calls it),
+    :func:`pack_faults` (padding events at t = inf never fire); ``ref_given`` is not read (the
+    trajectory is part of ``params``). Same results as :func:`plant_step` (it calls it),
     at the cost of packing the arrays at every step: new code calls :func:`plant_step`."""
     n = u_in.shape[0]
     P = _P_AGENT0 + _P_AGENT * n
@@ -644,11 +612,7 @@ def transition_into(
         faults[f, _F_AGENT] = fault_agents[f]
         for j in range(6):
             faults[f, _F_EFF + j] = fault_lams[f, j]
-    traj = params[P:].copy()
-    if traj[0] == TRAJ_GIVEN:
-        for j in range(REF_DIM):
-            traj[1 + j] = ref_given[j]
-    code, r = plant_step(PlantArrays(params[:P], traj, faults, state), k, u_in, z, wrenches, obs_out, diag_out, work)
+    code, r = plant_step(PlantArrays(params[:P], params[P:], faults, state), k, u_in, z, wrenches, obs_out, diag_out, work)
     for i in range(13):
         x[i] = state[_S_X + i]
     next_fault[0] = int(state[_S_CURSOR])

@@ -19,7 +19,7 @@ import pytest
 
 import coopmanip_env
 from coopmanip_env import FaultEvent, make_scenario
-from coopmanip_env.observation import OBS_DIM
+from coopmanip_env.observation import OBS, OBS_DIM
 from coopmanip_env.vector import BatchedCoopManip, CoopManipVectorEnv, make_sb3_vec_env
 
 N = 4
@@ -151,9 +151,9 @@ def test_normalized_actions_are_clipped_and_scaled_as_in_the_environment():
 
 @pytest.mark.slow
 def test_parallel_kernel_gives_the_same_results(monkeypatch):
-    import coopmanip_env.vector as vector
+    import coopmanip_env.simulator as simulator
 
-    monkeypatch.setattr(vector, "MIN_COPIES_PER_THREAD", 1)  # threads even for 3 copies
+    monkeypatch.setattr(simulator, "MIN_COPIES_PER_THREAD", 1)  # threads even for 3 copies
     cfgs = _configs()
     a_rng, b_rng = np.random.default_rng(3), np.random.default_rng(3)
     serial = BatchedCoopManip(configs=cfgs)
@@ -212,17 +212,40 @@ def test_sb3_ppo_trains_on_the_batched_env():
     assert model.num_timesteps >= 128
 
 
-def test_configuration_errors():
-    from coopmanip_env.scenario import ConfigError
+def test_any_trajectory_runs_batched_as_in_the_environment():
+    """A trajectory without a compiled closed form (tabulated at the control instants), next to
+    the default lemniscate in one batch: each copy is its environment bit for bit."""
     from coopmanip_env.trajectory import Reference
 
-    class Still:
+    class Drift:  # a slow straight line along x, turning about z at a constant rate
         def evaluate(self, t):
+            c, s = np.cos(0.01 * t), np.sin(0.01 * t)
+            R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
             z = np.zeros(3)
-            return Reference(z, np.eye(3), z, z, z, z)
+            return Reference(np.array([0.02 * t, 0.0, 0.0]), R, np.array([0.02, 0.0, 0.0]), np.array([0.0, 0.0, 0.01]), z, z)
 
-    with pytest.raises(ConfigError, match="Lemniscate"):
-        BatchedCoopManip("paper-1", 2, trajectory=Still())
+    cfgs = [make_scenario("paper-1", duration=0.3, trajectory=Drift()), make_scenario("paper-3", duration=0.3)]
+    core = BatchedCoopManip(configs=cfgs)
+    envs = [coopmanip_env.parallel_env(c) for c in cfgs]
+    obs = core.reset(seed=3)
+    for b, e in enumerate(envs):
+        assert np.array_equal(obs[b].ravel(), _flat(e.reset(seed=3 + b)[0]))
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        a = _actions(rng, 2)
+        ob, rew, term, trunc = core.step(a)
+        for b, e in enumerate(envs):
+            o, r, t, tr = _env_step(e, a[b])
+            assert np.array_equal(ob[b].ravel(), o) and rew[b] == r and term[b] == t and trunc[b] == tr
+    # the drifting reference is what the copy observes (not the lemniscate of the other copy)
+    p_ref = ob[0, 0, OBS.slices["p_ref"]]
+    np.testing.assert_allclose(p_ref, [0.02 * 0.3, 0.0, 0.0], rtol=1e-12)
+    assert trunc.all()
+
+
+def test_configuration_errors():
+    from coopmanip_env.scenario import ConfigError
+
     with pytest.raises(ConfigError, match="same n_agents"):
         BatchedCoopManip(configs=[make_scenario("paper-1"), make_scenario("paper-1", n_agents=3)])
     with pytest.raises(ConfigError, match="num_envs"):
