@@ -186,3 +186,47 @@ def test_cache_folder_in_a_shared_temporary_directory_must_be_private(tmp_path):
     assert not jit._writable(shared / "key", private=True)
     shared.chmod(0o700)
     assert jit._writable(shared / "key", private=True)
+
+
+RELOAD_PROBE = r"""
+import json, os
+import numba
+from numba.core import config
+from coopmanip_env.compiled import jit
+
+os.environ["NUMBA_COOPMANIP_TEST_RELOAD"] = "1"  # any change of a NUMBA_ variable makes numba re-read its config
+config.reload_config()
+
+@jit.njit
+def late(x):
+    return x + 1.0
+
+late(1.0)
+
+@numba.njit(cache=True)
+def not_ours(x):
+    return x + 2.0
+
+print("REPORT " + json.dumps({"ours": late.stats.cache_path, "chosen": str(jit.cache_dir()),
+                              "numba_cache_dir": config.CACHE_DIR, "not_ours": not_ours._cache._cache_path}))
+"""
+
+
+def test_kernels_decorated_after_a_numba_config_reload_keep_the_keyed_folder(tmp_path):
+    """Numba re-reads its config (resetting its CACHE_DIR) when a NUMBA_ variable changes; the locator does not care.
+
+    Only the kernels decorated by coopmanip's ``njit`` use the keyed folder: another library's
+    cached functions keep numba's own locations.
+    """
+    script = tmp_path / "reload_probe.py"
+    script.write_text(RELOAD_PROBE)
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "COOPMANIP_CHECKED_VIEWS", "NUMBA_DISABLE_JIT")}
+    env.update(XDG_CACHE_HOME=str(tmp_path / "xdg"), PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert out.stderr.strip() == "", out.stderr[-3000:]  # the preferred folder was used: no warning
+    r = json.loads(next(line[len("REPORT "):] for line in out.stdout.splitlines() if line.startswith("REPORT ")))
+    assert Path(r["chosen"]).is_relative_to(tmp_path / "xdg" / "coopmanip" / "numba")
+    assert Path(r["ours"]).is_relative_to(r["chosen"])
+    assert r["numba_cache_dir"] == ""  # numba's global setting is not ours to change
+    assert not Path(r["not_ours"]).is_relative_to(r["chosen"])
