@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env.compiled.jit import njit, njit_inline
-from coopmanip_env.compiled.linalg import mm9, rot9
+from coopmanip_env.compiled.linalg import mm9, rot9, t9
 
 
 @njit_inline
@@ -184,20 +184,37 @@ def mrp_to_rot(s: np.ndarray) -> np.ndarray:
     return quat_to_rot(q)
 
 
+@njit_inline
+def rotation_error9(R: tuple, R_ref: tuple) -> tuple:
+    """The attitude error ``R~ = R R_ref^T`` of SPEC 4 (row-major 9-tuples)."""
+    return mm9(R, t9(R_ref))
+
+
+@njit_inline
+def mrp_G9(s0: float, s1: float, s2: float) -> tuple:
+    """:func:`mrp_G` of (s0, s1, s2) as a row-major 9-tuple (no allocation; the one definition of G)."""
+    S = skew9(s0, s1, s2)
+    SS = mm9(S, S)
+    k = 0.5 * (1.0 + (s0 * s0 + s1 * s1 + s2 * s2))
+    z = k * 0.0  # the off-diagonal entries of k I3 (0, or NaN with k)
+    return (
+        (k - S[0]) + SS[0], (z - S[1]) + SS[1], (z - S[2]) + SS[2],
+        (z - S[3]) + SS[3], (k - S[4]) + SS[4], (z - S[5]) + SS[5],
+        (z - S[6]) + SS[6], (z - S[7]) + SS[7], (k - S[8]) + SS[8],
+    )
+
+
 @njit
 def mrp_G(s: np.ndarray) -> np.ndarray:
     """SPEC 4 kinematic matrix: ``sigma_dot = 0.5 * mrp_G(sigma) @ w`` for a *spatial* w.
 
     ``G(s) = (1 + s^T s)/2 I3 - [s]x + [s]x^2`` (erratum 2: the paper's printed form is wrong).
     """
-    S = skew9(s[0], s[1], s[2])
-    SS = mm9(S, S)
-    s2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2]
-    k = 0.5 * (1.0 + s2)
+    g = mrp_G9(s[0], s[1], s[2])
     G = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
-            G[i, j] = ((k if i == j else k * 0.0) - S[3 * i + j]) + SS[3 * i + j]
+            G[i, j] = g[3 * i + j]
     return G
 
 
