@@ -1,37 +1,261 @@
-"""The ``coopmanip`` command: ``coopmanip reproduce | train | evaluate | compare``.
+"""The ``coopmanip`` command: one parser, four subcommands.
+
+::
+
+    coopmanip reproduce [--scenario S ...] [--controller C ...] [--seeds K] [--duration T] [--sweep] [--out DIR]
+    coopmanip train     --out DIR [--algo A] [--scenario S] [--timesteps N] [--seed S] [--resume] [--dt DT] ...
+    coopmanip evaluate  --policy P --out DIR [--scenario S ...] [--episodes K] [--seed S] [--duration T]
+    coopmanip compare   --out DIR [--policies P ...] [--scenarios S ...] [--episodes K] [--seed S] [--duration T]
 
 It sits in ``baselines`` because that package is the top of the dependency chain
-(baselines -> controllers -> coopmanip_env); subcommands import their module only when run, so
-``coopmanip reproduce`` does not load PyTorch.
+(baselines -> controllers -> coopmanip_env). Every default, and the help text that states it,
+is read from where it is configured: the presets (:func:`coopmanip_env.scenario.make_scenario`)
+for run lengths, :mod:`baselines.hyperparams` for training, the study modules' constants
+(:mod:`baselines.study.reproduce`, :mod:`baselines.study.compare`) and the policy registry
+(:mod:`baselines.study.policies`) for the rest. PyTorch and stable-baselines3 are imported only
+by a subcommand that trains or runs an RL policy, never to build the parser.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from baselines import hyperparams
+from baselines.rl import train as training
+from baselines.rl.features import MODES, NAMED_FIELDS
+from baselines.study import compare as comparing
+from baselines.study import reproduce as reproducing
+from baselines.study.policies import controller_names, policy_names
+from coopmanip_env.scenario import make_scenario
+
+__all__ = ["build_parser", "main"]
 
 
-def main(argv: list[str] | None = None) -> int:
+# -----------------------------------------------------------------------------------------
+# Defaults as configured, stated in the help
+# -----------------------------------------------------------------------------------------
+def _durations(scenarios: Sequence[str]) -> str:
+    """The presets' run lengths, e.g. ``"260 s"`` (or ``"paper-1 260 s, paper-2 200 s"`` when they differ)."""
+    d = {s: make_scenario(s).duration for s in scenarios}
+    if len(set(d.values())) == 1:
+        return f"{next(iter(d.values())):g} s"
+    return ", ".join(f"{s} {v:g} s" for s, v in d.items())
+
+
+def _training_defaults() -> dict:
+    """What :mod:`baselines.hyperparams` gives a run unless the command line says otherwise
+    (the ``default`` entries: a scenario's own entry may override them)."""
+    env = hyperparams.ENV["default"]
+    over = env["overrides"]
+    return {"dt": over["dt"], "substeps": over.get("physics_substeps", 1), "duration": over["duration"],
+            "adapter": env["adapter"], "n_envs": env["n_envs"], "fields": env["fields"]}
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _kv(item: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` with a JSON value (a bare word stays a string)."""
+    k, eq, v = item.partition("=")
+    if not eq or not k:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {item!r}")
+    try:
+        return k, json.loads(v)
+    except json.JSONDecodeError:
+        return k, v
+
+
+def _duration_overrides(duration: float | None) -> dict:
+    return {} if duration is None else {"duration": duration}
+
+
+# -----------------------------------------------------------------------------------------
+# Subcommands
+# -----------------------------------------------------------------------------------------
+def _add_reproduce(sub: Any) -> None:
+    p = sub.add_parser(
+        "reproduce", help="run the paper's study: Tables I-II, Fig. 2, sensitivity sweep (--sweep)",
+        description="Reproduce the paper's comparison (Tables I-II, Fig. 2) of the indirect and direct adaptive controllers.")
+    scen = list(reproducing.SCENARIOS)
+    p.add_argument("--scenario", nargs="+", default=scen, choices=scen, help=f"scenarios to run (default: {' '.join(scen)})")
+    p.add_argument("--controller", nargs="+", default=list(reproducing.CONTROLLERS), choices=list(controller_names()),
+                   help=f"controllers (default: {' '.join(reproducing.CONTROLLERS)})")
+    p.add_argument("--seeds", type=_positive_int, default=1,
+                   help="noise seeds per run (default: %(default)s); tables show mean and spread")
+    p.add_argument("--out", default=reproducing.OUT, help="output folder for JSON, CSV and PNG (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"override the run length [s] (default: the preset's, {_durations(scen)})")
+    p.add_argument("--sweep", action="store_true", help="also run the scenario-3 sensitivity sweep over trajectory demand")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=_run_reproduce, parser=p)
+
+
+def _run_reproduce(a: argparse.Namespace) -> int:
+    reproducing.reproduce(a.scenario, a.controller, a.seeds, a.out, sweep=a.sweep, progress=not a.no_progress,
+                          **_duration_overrides(a.duration))
+    return 0
+
+
+def _add_train(sub: Any) -> None:
+    d = _training_defaults()
+    p = sub.add_parser(
+        "train", help="train an RL policy (PPO, SAC, TD3) with stable-baselines3",
+        description="Train an SB3 policy on a coopmanip scenario. Defaults not shown here come from baselines.hyperparams.")
+    p.add_argument("--algo", choices=hyperparams.ALGOS, default=hyperparams.ALGOS[0], help="algorithm (default: %(default)s)")
+    p.add_argument("--scenario", default="paper-1", help="preset to train on (default: %(default)s)")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help=f"total environment steps (default: {hyperparams.DEFAULT_TIMESTEPS}; on --resume: the saved run's)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the learner and of the copies (copy b: seed + b; default: %(default)s)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in OUT/checkpoints")
+    p.add_argument("--dt", type=float, default=None,
+                   help=f"control period [s] (default from baselines.hyperparams: {d['dt']:g} s); the sub-steps then keep the "
+                        f"physics step at {training.PHYSICS_DT:g} s")
+    p.add_argument("--substeps", type=int, default=None,
+                   help=f"RK4 sub-steps per control period (default from baselines.hyperparams: {d['substeps']})")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"training episode length [s] (default from baselines.hyperparams: {d['duration']:g} s)")
+    p.add_argument("--adapter", choices=MODES, default=None,
+                   help="centralized: one learner for the team; shared: one slot per agent "
+                        f"(default from baselines.hyperparams: {d['adapter']})")
+    p.add_argument("--n-envs", type=_positive_int, default=None,
+                   help=f"environment copies (default from baselines.hyperparams: {d['n_envs']})")
+    p.add_argument("--fields", nargs="+", default=None,
+                   help=f"observation fields (baselines.rl.features), or one of: {', '.join(NAMED_FIELDS)} "
+                        f"(default from baselines.hyperparams: {' '.join(d['fields'])})")
+    p.add_argument("--randomize", nargs="*", default=None, metavar="NAME[=LO:HI]",
+                   help=f"domain randomization, any of {sorted(training.RANDOMIZE_DEFAULTS)} "
+                        f"(ranges: {training.RANDOMIZE_DEFAULTS})")
+    p.add_argument("--set", nargs="*", default=[], type=_kv, metavar="KEY=VALUE",
+                   help="override an algorithm argument (JSON value), e.g. learning_rate=1e-3")
+    p.add_argument("--env-set", nargs="*", default=[], type=_kv, metavar="KEY=VALUE",
+                   help="override a scenario field for training (JSON value), e.g. reward_weights=[1,1,0.1]")
+    p.add_argument("--checkpoint-freq", type=_positive_int, default=training.CHECKPOINT_FREQ,
+                   help="checkpoint every this many timesteps (default: %(default)s)")
+    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default: %(default)s)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: %(default)s)")
+    p.set_defaults(run=_run_train, parser=p)
+
+
+def _run_train(a: argparse.Namespace) -> int:
+    p = a.parser
+    out = Path(a.out)
+    if a.resume and training.latest_checkpoint(out) is not None:
+        cfg: dict = {"timesteps": a.timesteps} if a.timesteps is not None else {}
+    else:
+        if (out / training.MODEL_FILE).exists() and not a.resume:
+            p.error(f"{out / training.MODEL_FILE} exists: choose another --out or pass --resume")
+        try:
+            randomize = training.parse_randomize(a.randomize)
+        except ValueError as exc:
+            p.error(str(exc))
+        cfg = training.build_config(
+            a.algo, a.scenario, a.timesteps if a.timesteps is not None else hyperparams.DEFAULT_TIMESTEPS, a.seed, dt=a.dt,
+            substeps=a.substeps, duration=a.duration, adapter=a.adapter, n_envs=a.n_envs, randomize=randomize,
+            algo_overrides=dict(a.set), checkpoint_freq=a.checkpoint_freq,
+            env_overrides={"fields": training.field_names(a.fields)} if a.fields else None,
+        )
+        cfg["env"]["overrides"].update(dict(a.env_set))
+        cfg["command"] = "coopmanip train " + " ".join(a.argv)
+    cfg = training.train(cfg, out, resume=a.resume, progress_bar=not a.no_progress, verbose=a.verbose, threads=a.threads)
+    t = cfg["training"]
+    print(f"trained {cfg['algo']} for {t['num_timesteps']} steps in {t['wall_time_s']:.0f} s -> {out}")
+    return 0
+
+
+def _add_evaluate(sub: Any) -> None:
+    p = sub.add_parser("evaluate", help="evaluate a policy (a controller, zero, rl or a model directory) on scenarios",
+                       description="Evaluate a policy on scenarios over several seeds (SPEC 7 metrics).")
+    p.add_argument("--policy", required=True,
+                   help=f"{' | '.join(policy_names())} | PATH (a `coopmanip train` output directory)")
+    p.add_argument("--scenario", nargs="+", default=["paper-1"], help="one or more presets (default: %(default)s)")
+    p.add_argument("--episodes", type=_positive_int, default=1, help="seeds per scenario (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"shorten the episode [s] (default: the scenario's, {_durations(reproducing.SCENARIOS)} for the presets)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.set_defaults(run=_run_evaluate, parser=p)
+
+
+def _run_evaluate(a: argparse.Namespace) -> int:
+    from baselines.study.evaluate import evaluate, load_policy, markdown_table, summarize, write_results
+
+    try:
+        policy = load_policy(a.policy)
+    except FileNotFoundError as exc:
+        a.parser.error(str(exc))
+    records = []
+    for scen in a.scenario:
+        recs, _ = evaluate(policy, scen, a.episodes, a.seed, **_duration_overrides(a.duration))
+        records.extend(recs)
+    summary = summarize(records)
+    write_results(Path(a.out), records, summary)
+    print(markdown_table(summary))
+    print(f"\nrecords: {Path(a.out) / 'records.json'}")
+    return 0
+
+
+def _add_compare(sub: Any) -> None:
+    p = sub.add_parser("compare", help="table and plots of every policy against every paper scenario",
+                       description="Every policy against every paper scenario: table and plots.")
+    p.add_argument("--episodes", type=_positive_int, default=1, help="seeds per (policy, scenario) (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--policies", nargs="+", default=list(comparing.POLICIES),
+                   help=f"any of {' '.join(policy_names())} or a model directory (default: {' '.join(comparing.POLICIES)})")
+    p.add_argument("--scenarios", nargs="+", default=list(comparing.SCENARIOS),
+                   help=f"presets (default: {' '.join(comparing.SCENARIOS)})")
+    p.add_argument("--duration", type=float, default=None,
+                   help=f"shorten every episode [s] (default: the scenario's, {_durations(comparing.SCENARIOS)})")
+    p.set_defaults(run=_run_compare, parser=p)
+
+
+def _run_compare(a: argparse.Namespace) -> int:
+    out = Path(a.out)
+    _, _, table = comparing.compare(tuple(a.policies), tuple(a.scenarios), a.episodes, a.seed, out=out,
+                                    **_duration_overrides(a.duration))
+    print(table)
+    print(f"\ntable, records and plots in {out}")
+    return 0
+
+
+_SUBCOMMANDS: tuple[Callable[[Any], None], ...] = (_add_reproduce, _add_train, _add_evaluate, _add_compare)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``coopmanip`` parser with its four subcommands (their defaults read from the configuration)."""
+    parser = argparse.ArgumentParser(prog="coopmanip",
+                                     description="Cooperative manipulation: the paper's study, RL training and evaluation.")
+    sub = parser.add_subparsers(dest="command", metavar="{reproduce,train,evaluate,compare}")
+    for add in _SUBCOMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``coopmanip ARGV`` (default: the process's arguments); returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = {
-        "reproduce": "controllers.reproduce",
-        "train": "baselines.train",
-        "evaluate": "baselines.evaluate",
-        "compare": "baselines.compare",
-    }
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
-        print("usage: coopmanip {" + ",".join(commands) + "} [options]\n")
-        print("  reproduce   run the paper's study: Tables I-II, Fig. 2, sensitivity sweep (--sweep)")
-        print("  train       train an RL policy (PPO, SAC, TD3) with stable-baselines3")
-        print("  evaluate    evaluate a policy (zero, nominal, indirect, direct, rl or a model dir) on a scenario")
-        print("  compare     table and plots of every policy against every paper scenario")
-        if argv and argv[0] not in ("-h", "--help"):
-            print(f"\nunknown command {argv[0]!r}")
-            return 2
+    parser = build_parser()
+    if not argv:
+        parser.print_help()
         return 0
-    import importlib
-
-    module = importlib.import_module(commands[argv[0]])
-    return int(module.main(argv[1:]) or 0)
+    a = parser.parse_args(argv)
+    a.argv = argv[1:]  # the subcommand's arguments as given (a training run records them)
+    return int(a.run(a) or 0)
 
 
 if __name__ == "__main__":

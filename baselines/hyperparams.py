@@ -7,8 +7,9 @@ Layout (rl-baselines3-zoo style, as Python so that comments can say why):
   every scenario; a scenario's entry overrides it key by key.
 - :data:`ALGO` ``[algo][scenario]``: the SB3 constructor arguments, ``"default"`` likewise.
 
-:func:`run_config` merges them into the run config that :mod:`baselines.train` saves as
-``config.json`` beside the model (and :mod:`baselines.evaluate` reads back). Values are plain
+:func:`run_config` merges them into the run config that :mod:`baselines.rl.train` saves as
+``config.json`` beside the model (and :class:`baselines.rl.policy.RLPolicy` reads back). The
+``coopmanip train --help`` defaults are read from here. Values are plain
 JSON (``policy_kwargs.activation_fn`` is a name, see :data:`ACTIVATIONS`).
 """
 
@@ -17,26 +18,30 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from baselines.adapters import ERROR_FIELDS, FULL_FIELDS, RL_INTERFACE, TRACKING_FIELDS
+from baselines.rl.features import ERROR_FIELDS, FULL_FIELDS, MODES, RL_INTERFACE, TRACKING_FIELDS
 
 ALGOS = ("ppo", "sac", "td3")
+
+#: training length when ``--timesteps`` is not given [environment steps]
+DEFAULT_TIMESTEPS = 200_000
 
 #: activation functions by name (policy_kwargs["activation_fn"])
 ACTIVATIONS = ("tanh", "relu", "elu")
 
 ENV: dict[str, dict[str, Any]] = {
     "default": {
-        # "centralized" (CentralizedEnv, one learner for the team) or "shared" (SharedPolicyVecEnv)
+        # the CoopManipVecEnv mode (baselines.rl.features.MODES): "centralized" (one learner
+        # acts for the team) or "shared" (parameter sharing: one slot per agent, one-hot id)
         "adapter": "centralized",
         "n_envs": 8,
-        # time- and translation-invariant features (see baselines.adapters): the tracking errors
+        # time- and translation-invariant features (see baselines.rl.features): the tracking errors
         # and the reference's accelerations, enough for a PD law with feed-forward; a policy
-        # trained on a short episode then applies to the whole 200 s run
+        # trained on a short episode then applies to the whole run (260 s in the presets)
         "fields": list(ERROR_FIELDS),
         # scenario overrides for training: the RL interface (normalized actions, 1 N / 0.5 N m
         # per unit), a control period of 0.1 s with 10 sub-steps (the physics step stays the
         # scripted controllers' 0.01 s; at 0.1 s PPO learned faster per wall-clock second than
-        # at 0.05 s: 16 vs 85 mm after 400k steps), and a shortened episode (40 s: the 20 s
+        # at 0.05 s: 16 vs 85 mm after 400k steps), and a shortened episode (110 s: the 20 s
         # ramp and 90 s at cruise speed, 1100 control steps: one whole lap of the eight, so that
         # every reference acceleration of the 260 s run is seen; with 40 s episodes the policy
         # tracked to 2 mm inside 40 s but to 12 mm over the whole run)
@@ -49,7 +54,7 @@ ENV: dict[str, dict[str, Any]] = {
         # the environment's reward is <= 0, which teaches a learner that cannot track yet to lose
         # the object quickly (a termination ends the negative rewards): exp(-cost / 5) is in
         # (0, 1], so every step in the episode is worth having; the sliding-variable term reacts
-        # to a force within one step (see baselines.adapters.RewardShaping)
+        # to a force within one step (see baselines.rl.features.RewardShaping)
         "shaping": {"transform": "exp", "exp_scale": 5.0, "offset": 0.0, "termination_penalty": 0.0,
                     "sliding_weight": 1.0, "sliding_gain": 0.5, "sliding_scales": [0.05, 0.05]},
         "randomization": None,
@@ -126,4 +131,4 @@ def run_config(algo: str, scenario: str) -> dict:
     return {"algo": algo, "scenario": scenario, "env": env, "algo_kwargs": kwargs}
 
 
-__all__ = ["ALGOS", "ACTIVATIONS", "ENV", "ALGO", "run_config", "FULL_FIELDS", "TRACKING_FIELDS"]
+__all__ = ["ALGOS", "ACTIVATIONS", "DEFAULT_TIMESTEPS", "ENV", "ALGO", "MODES", "run_config", "FULL_FIELDS", "TRACKING_FIELDS"]

@@ -1,4 +1,4 @@
-"""Environment steps per second during SB3 PPO training (2 cores), both adapters and a reference.
+"""Environment steps per second during SB3 PPO training (2 cores): the training VecEnv, a per-env reference, Pendulum.
 
     python benchmarks/bench_training.py [--timesteps 20000] [--threads 1]
 
@@ -7,13 +7,17 @@ compiled, policy built, one update), ``T / time`` learner samples per second, wi
 defaults (``MlpPolicy`` 64x64, 10 epochs) except ``n_steps=256`` per env and ``batch_size=256``
 (so that T covers several updates), one torch thread. Cases:
 
-- ``centralized``: 8 :class:`baselines.adapters.CentralizedEnv` in a ``DummyVecEnv`` (one
-  sample = one environment step of the whole team);
-- ``shared``: :class:`baselines.adapters.SharedPolicyVecEnv` with 2 copies (8 slots; one
-  environment step gives N = 4 samples, so environment steps/s = samples/s / 4);
+- ``batched centralized``: :class:`baselines.rl.vec_env.CoopManipVecEnv`, 8 copies in one
+  compiled call (one sample = one environment step of the whole team): what ``coopmanip train``
+  uses;
+- ``batched shared``: the same face in ``shared`` mode with 2 copies (8 slots; one environment
+  step gives N = 4 samples, so environment steps/s = samples/s / 4);
+- ``DummyVecEnv(CentralizedEnv) x 8``: 8 PettingZoo environments stepped one by one (the
+  Python path the batched face replaces), for reference;
 - ``Pendulum-v1``: Gymnasium's pendulum, 4 envs (``make_vec_env``), for reference.
 
-The coopmanip cases use the shipped training interface (control period 0.1 s, 10 RK4 sub-steps).
+The coopmanip cases use the training interface of :mod:`baselines.hyperparams` (control period,
+sub-steps, episode length, observation fields, shaping).
 """
 
 from __future__ import annotations
@@ -44,20 +48,25 @@ def main(argv: list[str] | None = None) -> int:
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from baselines.adapters import ERROR_FIELDS, CentralizedEnv, SharedPolicyVecEnv
+    from baselines.hyperparams import run_config
+    from baselines.rl.centralized import CentralizedEnv
+    from baselines.rl.train import env_kwargs
+    from baselines.rl.vec_env import CoopManipVecEnv
 
     torch.set_num_threads(a.threads)
-    iface = {"dt": 0.1, "physics_substeps": 10, "duration": 40.0}
+    kw = env_kwargs(run_config("ppo", "paper-1")["env"])
+    kw.pop("randomization")
     cases = {
-        "centralized (8 envs)": (lambda: DummyVecEnv([lambda: CentralizedEnv("paper-1", fields=ERROR_FIELDS, **iface)] * 8), 1),
-        "shared (2 copies = 8 slots)": (lambda: SharedPolicyVecEnv("paper-1", 2, seed=0, fields=ERROR_FIELDS, **iface), 4),
+        "batched centralized (8 copies)": (lambda: CoopManipVecEnv("paper-1", 8, seed=0, **kw), 1),
+        "batched shared (2 copies = 8 slots)": (lambda: CoopManipVecEnv("paper-1", 2, mode="shared", seed=0, **kw), 4),
+        "DummyVecEnv(CentralizedEnv) x 8": (lambda: DummyVecEnv([lambda: CentralizedEnv("paper-1", **kw)] * 8), 1),
         "Pendulum-v1 (4 envs)": (lambda: make_vec_env("Pendulum-v1", n_envs=4, seed=0), 1),
     }
     print(f"SB3 PPO, {a.timesteps} learner samples per case, torch threads = {a.threads}")
-    print(f"{'case':30s} {'samples/s':>10s} {'env steps/s':>12s}")
+    print(f"{'case':38s} {'samples/s':>10s} {'env steps/s':>12s}")
     for name, (make, per_step) in cases.items():
         sps, _ = _bench(make, a.timesteps)
-        print(f"{name:30s} {sps:10.0f} {sps / per_step:12.0f}")
+        print(f"{name:38s} {sps:10.0f} {sps / per_step:12.0f}")
     return 0
 
 

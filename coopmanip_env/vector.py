@@ -1,4 +1,4 @@
-"""B copies of the environment stepped in one compiled call: a Gymnasium vector env and an SB3 VecEnv.
+"""B copies of the environment stepped in one compiled call, and a Gymnasium vector env over them.
 
 Each copy is exactly a :class:`coopmanip_env.env.CoopManipEnv` episode stream (same seed, same
 actions: the same observations and rewards bit for bit, a test checks it): both are faces of
@@ -7,13 +7,11 @@ copies in arrays and steps all of them in one numba call through the plant's own
 (:func:`coopmanip_env.compiled.plant.plant_step`: faults, saturation, RK4, reference, sensors,
 reward, termination). Nothing of the physics, reset or noise is written twice.
 
-Three faces over one core (:class:`BatchedCoopManip`, arrays in and out):
-
-- :class:`CoopManipVectorEnv`, a ``gymnasium.vector.VectorEnv`` (autoreset mode declared in
-  ``metadata["autoreset_mode"]``: ``NEXT_STEP``, Gymnasium's default, or ``SAME_STEP``);
-- :func:`make_sb3_vec_env`, a ``stable_baselines3`` ``VecEnv`` (SB3's semantics: same-step
-  autoreset, ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]``). SB3
-  is imported only when this function is called.
+The core is :class:`BatchedCoopManip` (arrays in and out); its face here is
+:class:`CoopManipVectorEnv`, a ``gymnasium.vector.VectorEnv`` (autoreset mode declared in
+``metadata["autoreset_mode"]``: ``NEXT_STEP``, Gymnasium's default, or ``SAME_STEP``). The
+stable-baselines3 ``VecEnv`` over the same core belongs to the RL code
+(``baselines.rl.vec_env.CoopManipVecEnv``); this module never imports SB3.
 
 **One joint action per copy** (not parameter sharing): a copy is one "environment" for the
 learner, its action is the N agents' actions concatenated and its observation the N agents'
@@ -59,7 +57,7 @@ from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, make_scenario
 from coopmanip_env.simulator import MIN_COPIES_PER_THREAD, NOISE_BLOCK, BatchedSimulator
 
-__all__ = ["BatchedCoopManip", "CoopManipVectorEnv", "make_sb3_vec_env", "NOISE_BLOCK", "MIN_COPIES_PER_THREAD"]
+__all__ = ["BatchedCoopManip", "CoopManipVectorEnv", "NOISE_BLOCK", "MIN_COPIES_PER_THREAD"]
 
 
 def _as_configs(scenario: Any, num_envs: int | None, configs: Sequence[ScenarioConfig] | None, overrides: dict) -> list[ScenarioConfig]:
@@ -229,104 +227,3 @@ class CoopManipVectorEnv(gymnasium.vector.VectorEnv):
     def close(self, **kwargs: Any) -> None:
         self.core.close()
         self.closed = True
-
-
-_SB3_CLASS = None
-
-
-def _sb3_class():
-    """The SB3 VecEnv subclass, created on first use (SB3 is imported only here)."""
-    global _SB3_CLASS
-    if _SB3_CLASS is not None:
-        return _SB3_CLASS
-    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
-
-    class CoopManipSB3VecEnv(VecEnv):
-        """B copies as an SB3 ``VecEnv`` (one joint action per copy; same-step autoreset).
-
-        ``infos[b]`` holds ``terminal_observation`` (the last observation of an episode that
-        ended at this step; the returned one is the next episode's first) and
-        ``TimeLimit.truncated`` (True when it ended by the time limit, so SB3 bootstraps), as
-        SB3's own ``DummyVecEnv`` does. ``seed(s)`` seeds copy b with s + b at the next reset.
-        Observations and actions as :class:`CoopManipVectorEnv`; ``obs_dtype`` (default float32,
-        what SB3's buffers store) casts the observations at the boundary.
-        """
-
-        def __init__(self, core: BatchedCoopManip, obs_dtype: Any = np.float32) -> None:
-            self.core = core
-            self._obs_dtype = np.dtype(obs_dtype)
-            obs_space, act_space = _spaces(core)
-            obs_space = gymnasium.spaces.Box(-np.inf, np.inf, obs_space.shape, self._obs_dtype)
-            act_space = gymnasium.spaces.Box(act_space.low.astype(np.float32), act_space.high.astype(np.float32), act_space.shape, np.float32)
-            super().__init__(core.num_envs, obs_space, act_space)
-            self._actions = None
-            self._buf: np.ndarray | None = None  # the core's float64 observations, reused each step
-            self._seeds: list | None = None
-            self._started = False
-
-        def _out(self, obs: np.ndarray) -> np.ndarray:
-            return obs.reshape(self.num_envs, -1).astype(self._obs_dtype)
-
-        def reset(self):
-            obs = self.core.reset(self._seeds)
-            self._seeds = None
-            self._started = True
-            self.reset_infos = [{} for _ in range(self.num_envs)]
-            return self._out(obs)
-
-        def seed(self, seed: int | None = None):
-            if seed is None:
-                self._seeds = None
-                return [None] * self.num_envs
-            self._seeds = [int(seed) + b for b in range(self.num_envs)]
-            return list(self._seeds)
-
-        def step_async(self, actions: np.ndarray) -> None:
-            self._actions = actions
-
-        def step_wait(self):
-            core = self.core
-            if self._buf is None:
-                self._buf = np.empty((self.num_envs, core.n_agents, OBS_DIM))
-            obs, rewards, terminated, truncated = core.step(self._actions, out=self._buf)  # converted below
-            done = terminated | truncated
-            infos = [{} for _ in range(self.num_envs)]
-            if done.any():
-                idx = np.flatnonzero(done)
-                for b in idx:
-                    infos[b]["terminal_observation"] = obs[b].reshape(-1).astype(self._obs_dtype)
-                    infos[b]["TimeLimit.truncated"] = bool(truncated[b])
-                core.reset_copies(idx, None, obs)
-            return self._out(obs), rewards.astype(np.float32), done, infos
-
-        def close(self) -> None:
-            self.core.close()
-
-        def get_attr(self, attr_name: str, indices=None) -> list:
-            return [getattr(self.core, attr_name)] * len(self._get_indices(indices))
-
-        def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-            setattr(self.core, attr_name, value)
-
-        def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list:
-            return [getattr(self.core, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)]
-
-        def env_is_wrapped(self, wrapper_class: type, indices=None) -> list:
-            return [False] * len(self._get_indices(indices))
-
-        def get_images(self):
-            return [None] * self.num_envs
-
-    _SB3_CLASS = CoopManipSB3VecEnv
-    return _SB3_CLASS
-
-
-def make_sb3_vec_env(scenario: Any = "paper-1", num_envs: int | None = None, *, configs: Sequence[ScenarioConfig] | None = None,
-                     max_cycles: int | None = None, parallel: bool | int = False, obs_dtype: Any = np.float32, **overrides: Any):
-    """An SB3 ``VecEnv`` over :class:`BatchedCoopManip` (SB3 is imported here, not at module import).
-
-    ``make_sb3_vec_env("paper-1", 64, action_mode="normalized", max_cycles=500)``; see
-    :class:`CoopManipVectorEnv` for the layout of observations and actions.
-    """
-    core = BatchedCoopManip(scenario, num_envs, configs=configs, max_cycles=max_cycles, parallel=parallel, **overrides)
-    return _sb3_class()(core, obs_dtype=obs_dtype)

@@ -9,12 +9,16 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines import cli  # noqa: E402
-from baselines.compare import compare  # noqa: E402
-from baselines.evaluate import RECORD_KEYS, SHIPPED_POLICY, RLPolicy, evaluate, load_policy, summarize  # noqa: E402
-from controllers.runner import RunResult
+from baselines import cli
+from baselines.rl.policy import RLPolicy
+from baselines.study.compare import compare
+from baselines.study.evaluate import RECORD_KEYS, evaluate, summarize
+from baselines.study.policies import SHIPPED_POLICY, ZeroPolicy, controller_names, load_policy, policy_names
+from controllers.runner import CONTROLLERS, RunResult, simulate
 
-RUNRESULT_KEYS = set(RunResult("s", "c", 0, {k: 0.0 for k in ("position_error_mm", "orientation_error", "orientation_error_1e3", "fuel_force", "fuel_torque", "max_position_error_mm", "duration")}, False, None, 0).record())
+_METRICS = ("position_error_mm", "orientation_error", "orientation_error_1e3", "fuel_force", "fuel_torque",
+            "max_position_error_mm", "duration")
+RUNRESULT_KEYS = set(RunResult("s", "c", 0, dict.fromkeys(_METRICS, 0.0), False, None, 0).record())
 
 
 def test_zero_policy_record_has_the_documented_keys(tmp_path):
@@ -27,7 +31,10 @@ def test_zero_policy_record_has_the_documented_keys(tmp_path):
         assert r["fuel_force"] == 0.0 and r["fuel_torque"] == 0.0
     json.dumps(records)  # JSON-friendly
     (s,) = summarize(records)
-    assert s["n"] == 2 and s["success_rate"] == 1.0 and "position_error_mm_std" in s
+    assert s["n"] == 2 and s["success_rate"] == 1.0
+    vals = np.array([r["position_error_mm"] for r in records])
+    assert s["position_error_mm_mean"] == vals.mean() and s["position_error_mm_std"] == vals.std(ddof=1)
+    assert s["position_error_mm_ci_low"] <= s["position_error_mm_mean"] <= s["position_error_mm_ci_high"]
 
 
 def test_scripted_evaluation_is_deterministic():
@@ -36,11 +43,23 @@ def test_scripted_evaluation_is_deterministic():
     assert a == b
 
 
-@pytest.mark.parametrize("name", ["nominal", "direct"])
-def test_colleagues_controllers_evaluate(name):
-    pytest.importorskip(f"controllers.{name}")
-    (r,), _ = evaluate(name, "paper-1", episodes=1, duration=2.0)
-    assert r["controller"] == name and r["success"]
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_every_registered_controller_evaluates_in_the_compiled_loop(name):
+    (r,), (res,) = evaluate(name, "paper-1", episodes=1, duration=2.0, keep_traces=True)
+    assert r["controller"] == r["policy"] == name and r["success"]
+    ref = simulate("paper-1", name, seed=0, duration=2.0)
+    assert {k: r[k] for k in ref.record()} == ref.record()
+    assert np.array_equal(res.traces["position_error"], ref.traces["position_error"])
+
+
+def test_the_policy_registry_is_the_controllers_plus_zero_and_rl(tmp_path):
+    assert controller_names() == tuple(CONTROLLERS)
+    assert policy_names() == tuple(CONTROLLERS) + ("zero", "rl")
+    assert load_policy("zero") is ZeroPolicy and load_policy("direct-noproj") == "direct-noproj"
+    with pytest.raises(FileNotFoundError, match=r"unknown policy 'indirekt'.*indirect"):
+        load_policy("indirekt")
+    with pytest.raises(FileNotFoundError, match="model directory"):
+        load_policy(str(tmp_path))  # a directory, but no model in it
 
 
 shipped = pytest.mark.skipif(not (SHIPPED_POLICY / "model.zip").exists(), reason="no shipped policy")
@@ -79,7 +98,8 @@ def test_compare_writes_table_and_plots(tmp_path):
 
 
 def test_cli_evaluate_zero(tmp_path, capsys):
-    rc = cli.main(["evaluate", "--policy", "zero", "--scenario", "paper-3", "--episodes", "1", "--duration", "1", "--out", str(tmp_path)])
+    rc = cli.main(["evaluate", "--policy", "zero", "--scenario", "paper-3", "--episodes", "1", "--duration", "1",
+                   "--out", str(tmp_path)])
     assert rc == 0
     out = capsys.readouterr().out
     assert "| zero | 0.01 | paper-3 |" in out
@@ -87,8 +107,14 @@ def test_cli_evaluate_zero(tmp_path, capsys):
     assert records[0]["scenario"] == "paper-3" and records[0]["period"] == 0.01
 
 
-def test_cli_lists_the_rl_commands(capsys):
+def test_cli_lists_the_commands(capsys):
     assert cli.main([]) == 0
     out = capsys.readouterr().out
-    for cmd in ("train", "evaluate", "compare"):
+    for cmd in ("reproduce", "train", "evaluate", "compare"):
         assert cmd in out
+
+
+def test_cli_refuses_an_unknown_policy(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["evaluate", "--policy", "indirekt", "--out", str(tmp_path)])
+    assert "unknown policy" in capsys.readouterr().err

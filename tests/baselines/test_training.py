@@ -9,18 +9,32 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines.evaluate import RLPolicy, run_rl  # noqa: E402
-from baselines.train import (  # noqa: E402
-    CONFIG_FILE, CURVE_FILE, MODEL_FILE, VECNORM_FILE, build_config, latest_checkpoint, main, make_single_env,
-    parse_randomize, train,
+from baselines import cli
+from baselines.rl.policy import RLPolicy
+from baselines.rl.train import (
+    CONFIG_FILE,
+    CURVE_FILE,
+    MODEL_FILE,
+    VECNORM_FILE,
+    build_config,
+    latest_checkpoint,
+    make_single_env,
+    make_vec_env,
+    parse_randomize,
+    train,
 )
+from baselines.rl.vec_env import CoopManipVecEnv
+from baselines.study.policies import run_rl
 
-TINY_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 2, "policy_kwargs": {"net_arch": [16], "activation_fn": "tanh", "log_std_init": -1.0}}
+TINY_PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 2,
+            "policy_kwargs": {"net_arch": [16], "activation_fn": "tanh", "log_std_init": -1.0}}
+TINY_OFF_POLICY = {"learning_starts": 100, "buffer_size": 5000, "batch_size": 32, "policy_kwargs": {"net_arch": [16]}}
 
 
 def _cfg(adapter: str, timesteps: int = 2048, algo: str = "ppo", **kw):
-    over = TINY_PPO if algo == "ppo" else {"learning_starts": 100, "buffer_size": 5000, "batch_size": 32, "policy_kwargs": {"net_arch": [16]}}
-    return build_config(algo, "paper-1", timesteps, 0, duration=3.0, adapter=adapter, n_envs=2, algo_overrides=over, checkpoint_freq=1024, **kw)
+    over = TINY_PPO if algo == "ppo" else TINY_OFF_POLICY
+    return build_config(algo, "paper-1", timesteps, 0, duration=3.0, adapter=adapter, n_envs=2, algo_overrides=over,
+                        checkpoint_freq=1024, **kw)
 
 
 @pytest.mark.parametrize("adapter", ["centralized", "shared"])
@@ -64,7 +78,7 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path):
     assert cfg["training"]["num_timesteps"] >= 2048
     assert latest_checkpoint(out)[1] == 2048
     assert (out / "resumed_1024.monitor.csv").exists()
-    from baselines.train import read_monitor
+    from baselines.rl.train import read_monitor
 
     x, _ = read_monitor(out)
     assert x.max() > 1024  # the curve covers both sessions
@@ -78,12 +92,28 @@ def test_off_policy_algorithms_run(tmp_path, algo):
 
 def test_cli_train_with_randomization(tmp_path):
     out = tmp_path / "cli"
-    rc = main(["--algo", "ppo", "--timesteps", "256", "--out", str(out), "--duration", "2", "--n-envs", "2", "--no-progress",
-               "--randomize", "fault", "mass=0.8:1.2", "--set", "n_steps=64", "batch_size=64", "policy_kwargs={\"net_arch\": [8]}"])
+    rc = cli.main(["train", "--algo", "ppo", "--timesteps", "256", "--out", str(out), "--duration", "2", "--n-envs", "2",
+                   "--no-progress", "--randomize", "fault", "mass=0.8:1.2",
+                   "--set", "n_steps=64", "batch_size=64", "policy_kwargs={\"net_arch\": [8]}"])
     assert rc == 0
     cfg = json.loads((out / CONFIG_FILE).read_text())
     assert cfg["env"]["randomization"]["mass"] == [0.8, 1.2]
     assert cfg["env"]["randomization"]["fault"]["efficiency"] == [0.3, 1.0]
     assert cfg["algo_kwargs"]["policy_kwargs"]["net_arch"] == [8]
-    with pytest.raises(SystemExit):
+    with pytest.raises(ValueError, match="gravity"):
         parse_randomize(["gravity"])
+    with pytest.raises(SystemExit):  # the command line says so and exits
+        cli.main(["train", "--out", str(tmp_path / "bad"), "--randomize", "gravity"])
+    with pytest.raises(SystemExit):  # an existing model is never overwritten
+        cli.main(["train", "--out", str(out), "--timesteps", "256"])
+
+
+@pytest.mark.parametrize("adapter", ["centralized", "shared"])
+def test_training_runs_on_the_batched_vec_env(adapter):
+    cfg = _cfg(adapter, randomize={"mass": [0.8, 1.2]})
+    venv = make_vec_env(cfg, seed=0)
+    inner = venv.unwrapped
+    assert isinstance(inner, CoopManipVecEnv) and inner.mode == adapter and inner.n_copies == 2
+    assert inner.randomization is not None and inner.base.duration == 3.0
+    assert venv.num_envs == (2 if adapter == "centralized" else 8)
+    venv.close()

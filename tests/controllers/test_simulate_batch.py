@@ -1,11 +1,10 @@
-"""simulate_batch (many seeds in one compiled call) against simulate, seed by seed, and run_study."""
+"""simulate_batch (many seeds in one compiled call) against simulate, seed by seed."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from controllers import reproduce
 from controllers.runner import simulate, simulate_batch
 from coopmanip_env.scenario import FaultEvent
 
@@ -51,13 +50,3 @@ def test_parallel_batch_equals_serial():
     for a, b in zip(simulate_batch("paper-3", "direct", seeds=[1, 2, 3], **kw),
                     simulate_batch("paper-3", "direct", seeds=[1, 2, 3], parallel=True, **kw)):
         _same(a, b)
-
-
-def test_run_study_with_seeds_matches_single_runs(monkeypatch):
-    monkeypatch.setattr(reproduce, "SEED_CHUNK", 2)  # 3 seeds: one batch of 2 and a single run
-    records, kept = reproduce.run_study(["paper-2"], ["indirect"], seeds=3, keep_traces=[("paper-2", "indirect")],
-                                        progress=False, duration=2.0)
-    assert [r["seed"] for r in records] == [0, 1, 2]
-    for rec in records:
-        assert rec == simulate("paper-2", "indirect", seed=rec["seed"], duration=2.0).record()
-    _same(kept[("paper-2", "indirect")], simulate("paper-2", "indirect", seed=0, duration=2.0))

@@ -20,7 +20,7 @@ import pytest
 import coopmanip_env
 from coopmanip_env import FaultEvent, make_scenario
 from coopmanip_env.observation import OBS, OBS_DIM
-from coopmanip_env.vector import BatchedCoopManip, CoopManipVectorEnv, make_sb3_vec_env
+from coopmanip_env.vector import BatchedCoopManip, CoopManipVectorEnv
 
 N = 4
 
@@ -180,36 +180,6 @@ def test_importing_the_module_does_not_import_sb3():
     code = "import sys, coopmanip_env.vector; print('stable_baselines3' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     assert out.stdout.strip() == "False"
-
-
-def test_sb3_vec_env_sets_terminal_observation_and_time_limit():
-    from stable_baselines3.common.vec_env import VecEnv
-
-    venv = make_sb3_vec_env("paper-1", 2, duration=0.05, action_mode="normalized")  # 5 steps per episode
-    assert isinstance(venv, VecEnv) and venv.num_envs == 2
-    venv.seed(3)
-    obs = venv.reset()
-    assert obs.shape == (2, N * OBS_DIM) and obs.dtype == np.float32
-    env = coopmanip_env.parallel_env("paper-1", duration=0.05, action_mode="normalized")
-    ref = _flat(env.reset(seed=4)[0])
-    assert np.array_equal(obs[1], ref.astype(np.float32))
-    a = np.zeros((2, 6 * N), dtype=np.float32)
-    for k in range(5):
-        obs, rew, done, infos = venv.step(a)
-        last, *_ = _env_step(env, a[1].astype(np.float64))
-    assert done.all() and rew.dtype == np.float32
-    assert all(info["TimeLimit.truncated"] is True for info in infos)
-    assert np.array_equal(infos[1]["terminal_observation"], last.astype(np.float32))
-    assert np.array_equal(obs[1], _flat(env.reset()[0]).astype(np.float32))  # same-step reset, stream continued
-
-
-def test_sb3_ppo_trains_on_the_batched_env():
-    from stable_baselines3 import PPO
-
-    venv = make_sb3_vec_env("paper-1", 4, action_mode="normalized", max_cycles=20)
-    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
-    model.learn(128)
-    assert model.num_timesteps >= 128
 
 
 def test_any_trajectory_runs_batched_as_in_the_environment():

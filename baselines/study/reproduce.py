@@ -1,24 +1,31 @@
-"""``coopmanip reproduce``: the paper's simulation study (Tables I-II, Fig. 2) and a sensitivity sweep.
+"""The paper's simulation study (Tables I-II, Fig. 2) and a sensitivity sweep (``coopmanip reproduce``).
 
 Every number printed or drawn comes from runs made by this module (:func:`run_study`); the
 paper's own values are shown beside them for comparison only (:data:`PAPER_VALUES`, SPEC 7).
+:func:`reproduce` is the whole command (the parser is :mod:`baselines.cli`); the spread over
+seeds is :mod:`baselines.study.stats`'.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import pathlib
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
-from controllers.runner import CONTROLLERS, RunResult, simulate, simulate_batch
+from baselines.study.stats import summarize_groups
+from controllers.runner import RunResult, simulate, simulate_batch
 from coopmanip_env.scenario import PAPER_FAULT_TIME, make_scenario
 
 SCENARIOS = ("paper-1", "paper-2", "paper-3")
+#: the controllers the paper compares: indirect, direct with projection, direct without (as its authors' code)
+CONTROLLERS = ("indirect", "direct", "direct-noproj")
+#: where the results go by default
+OUT = "results/reproduce"
 METRICS = ("position_error_mm", "orientation_error_1e3", "fuel_force", "fuel_torque")
 METRIC_LABELS = {
     "position_error_mm": "pos. err [mm]",
@@ -49,7 +56,7 @@ SEED_CHUNK = 8
 
 def run_study(
     scenarios: Sequence[str] = SCENARIOS,
-    controllers: Sequence[str] = ("indirect", "direct", "direct-noproj"),
+    controllers: Sequence[str] = CONTROLLERS,
     seeds: int = 1,
     keep_traces: Sequence[tuple[str, str]] = (),
     progress: bool = True,
@@ -72,7 +79,7 @@ def run_study(
                 results = simulate_batch(scenario, ctrl, seeds=chunk, **overrides)
             else:
                 results = [simulate(scenario, ctrl, seed=chunk[0], **overrides)]
-            for seed, res in zip(chunk, results):
+            for seed, res in zip(chunk, results, strict=True):
                 rec = res.record()
                 records.append(rec)
                 if seed == 0 and (scenario, ctrl) in keep_traces:
@@ -87,23 +94,24 @@ def run_study(
 
 
 def summarize(records: list[dict]) -> list[dict]:
-    """Mean and standard deviation over seeds for each (scenario, controller)."""
-    groups: dict = {}
-    for r in records:
-        groups.setdefault((r["scenario"], r["controller"]), []).append(r)
+    """Per (scenario, controller): ``runs``, ``diverged`` (count), and for each metric its mean
+    (``metric``), spread (``metric_std``), median and confidence interval over the seeds
+    (:func:`baselines.study.stats.summarize_values`)."""
     rows = []
-    for (scenario, ctrl), rs in groups.items():
+    for (scenario, ctrl), rs, stats in summarize_groups(records, ("scenario", "controller"), METRICS):
         row = {"scenario": scenario, "controller": ctrl, "runs": len(rs), "diverged": sum(r["diverged"] for r in rs)}
         for m in METRICS:
-            vals = np.array([r[m] for r in rs], dtype=float)
-            row[m] = float(vals.mean())
-            row[m + "_std"] = float(vals.std(ddof=1)) if len(vals) > 1 else 0.0
+            st = stats[m]
+            row[m] = st.mean
+            row[m + "_std"] = st.std
+            row[m + "_median"] = st.median
+            row[m + "_ci_low"], row[m + "_ci_high"] = st.ci_low, st.ci_high
         rows.append(row)
     return rows
 
 
 def format_table(rows: list[dict]) -> str:
-    """Tables I and II side by side with the paper's numbers (mean +- std over seeds)."""
+    """Tables I and II side by side with the paper's numbers (mean +- spread over seeds, :mod:`baselines.study.stats`)."""
     lines = []
     head = f"{'scenario':9} {'controller':14} " + " ".join(f"{METRIC_LABELS[m]:>27}" for m in METRICS) + "  diverged"
     lines.append(head)
@@ -124,6 +132,7 @@ def format_table(rows: list[dict]) -> str:
 
 
 def write_records(records: list[dict], out: pathlib.Path, stem: str = "results") -> None:
+    """``stem.json`` and ``stem.csv`` (one row per record) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{stem}.json").write_text(json.dumps(records, indent=1))
     with open(out / f"{stem}.csv", "w", newline="") as fh:
@@ -171,13 +180,14 @@ def figure_estimation(kept: dict, out: pathlib.Path, scenario: str = "paper-3") 
     plt = _plt()
     ctrls = [c for c in ("indirect", "direct", "direct-noproj") if (scenario, c) in kept]
     fig, axes = plt.subplots(len(ctrls), 1, figsize=(8, 2.6 * len(ctrls)), sharex=True, squeeze=False)
-    for ax, c in zip(axes[:, 0], ctrls):
+    for ax, c in zip(axes[:, 0], ctrls, strict=True):
         res = kept[(scenario, c)]
         err = estimation_errors(res)
         ref = kept.get(("paper-2", c))
         if ref is not None and scenario == "paper-3":
             # the same faults without saturation: what the estimates do when nothing winds up
-            ax.plot(ref.traces["t"], estimation_errors(ref).max(axis=1), color="0.6", lw=2.5, alpha=0.6, label="paper-2 (no saturation)")
+            ax.plot(ref.traces["t"], estimation_errors(ref).max(axis=1), color="0.6", lw=2.5, alpha=0.6,
+                    label="paper-2 (no saturation)")
         for i in range(err.shape[1]):
             ax.plot(res.traces["t"], err[:, i], label=f"agent {i + 1}", lw=1.2)
         ax.axvline(PAPER_FAULT_TIME, ls="--", color="k", lw=1)
@@ -199,7 +209,7 @@ def figure_tracking(kept: dict, out: pathlib.Path) -> pathlib.Path:
     plt = _plt()
     scenarios = sorted({s for s, _ in kept})
     fig, axes = plt.subplots(len(scenarios), 2, figsize=(11, 2.6 * len(scenarios)), sharex=True, squeeze=False)
-    for row, s in zip(axes, scenarios):
+    for row, s in zip(axes, scenarios, strict=True):
         for (sc, c), res in sorted(kept.items()):
             if sc != s:
                 continue
@@ -252,7 +262,7 @@ def figure_wrenches(res: RunResult, out: pathlib.Path) -> pathlib.Path:
 def run_sweep(
     scales: Sequence[float] = (0.7, 0.8, 0.9, 1.0, 1.1, 1.2),
     modes: Sequence[str] = ("command", "delivered"),
-    controllers: Sequence[str] = ("indirect", "direct", "direct-noproj"),
+    controllers: Sequence[str] = CONTROLLERS,
     seed: int = 0,
     progress: bool = True,
     **overrides: Any,
@@ -267,7 +277,8 @@ def run_sweep(
         res = simulate(base, ctrl, seed=seed, trajectory=base.trajectory.scaled(scale), saturation_mode=mode)
         rec = res.record()
         err = estimation_errors(res, theta, relative=True)
-        rec.update({"scale": scale, "saturation_mode": mode, "final_estimate_error": float(err[-1].max()) if len(err) else float("nan"),
+        rec.update({"scale": scale, "saturation_mode": mode,
+                    "final_estimate_error": float(err[-1].max()) if len(err) else float("nan"),
                     "max_estimate_error": float(err.max()) if len(err) else float("nan")})
         recs.append(rec)
         if bar is not None:
@@ -294,7 +305,8 @@ def figure_sweep(recs: list[dict], out: pathlib.Path) -> pathlib.Path:
             xd = [r["scale"] for r in rs if r["diverged"]]
             yd = [r["position_error_mm"] for r in rs if r["diverged"]]
             axes[0, col].plot(xd, yd, "x", ms=12, mew=2.5, color=line.get_color())
-        axes[0, col].set_title(f"scenario 3, saturation on the {mode} ({'Lambda sat(u)' if mode == 'command' else 'sat(Lambda u)'})", fontsize=10)
+        law = "Lambda sat(u)" if mode == "command" else "sat(Lambda u)"
+        axes[0, col].set_title(f"scenario 3, saturation on the {mode} ({law})", fontsize=10)
         axes[0, col].set_ylabel("mean |p~| [mm] (x: lost the object)")
         axes[1, col].set_ylabel("max relative estimate error |theta^-theta*|/|theta*|")
         axes[1, col].set_xlabel("trajectory demand (size / calibrated size)")
@@ -306,6 +318,7 @@ def figure_sweep(recs: list[dict], out: pathlib.Path) -> pathlib.Path:
 
 
 def format_sweep(recs: list[dict]) -> str:
+    """The sweep as text tables: mean position error per demand scale, LOST where the object was lost."""
     modes = sorted({r["saturation_mode"] for r in recs})
     ctrls = list(dict.fromkeys(r["controller"] for r in recs))
     scales = sorted({r["scale"] for r in recs})
@@ -324,28 +337,25 @@ def format_sweep(recs: list[dict]) -> str:
 
 
 # ------------------------------------------------------------------------------------------
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="coopmanip reproduce",
-        description="Reproduce the paper's comparison (Tables I-II, Fig. 2) of the indirect and direct adaptive controllers.",
-    )
-    ap.add_argument("--scenario", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS), help="scenarios to run (default: all three)")
-    ap.add_argument("--controller", nargs="+", default=["indirect", "direct", "direct-noproj"], choices=sorted(CONTROLLERS),
-                    help="controllers (default: indirect, direct with projection, direct without projection)")
-    ap.add_argument("--seeds", type=int, default=1, help="noise seeds per run (default 1); tables show mean and spread")
-    ap.add_argument("--out", default="results/reproduce", help="output folder for JSON, CSV and PNG (default results/reproduce)")
-    ap.add_argument("--duration", type=float, default=None, help="override the run length [s] (default: the scenario's 200 s)")
-    ap.add_argument("--sweep", action="store_true", help="also run the scenario-3 sensitivity sweep over trajectory demand")
-    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = ap.parse_args(argv)
-    if args.seeds < 1:
-        ap.error("--seeds must be >= 1")
-    out = pathlib.Path(args.out)
+def reproduce(
+    scenarios: Sequence[str] = SCENARIOS,
+    controllers: Sequence[str] = CONTROLLERS,
+    seeds: int = 1,
+    out: str | pathlib.Path = OUT,
+    sweep: bool = False,
+    progress: bool = True,
+    **overrides: Any,
+) -> dict:
+    """The whole study into ``out``: records (``results.json``, ``results.csv``), ``table.txt``, the
+    figures and, with ``sweep``, the scenario-3 sweep (``sweep.json``, ``sweep.csv``, ``sweep.txt``,
+    ``sweep_paper-3.png``); prints the tables. Returns ``{"records", "rows", "sweep", "figures"}``."""
+    if seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds}")
+    out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    overrides = {} if args.duration is None else {"duration": args.duration}
     t0 = time.perf_counter()
-    keep = [(s, c) for s in args.scenario for c in args.controller]
-    records, kept = run_study(args.scenario, args.controller, args.seeds, keep_traces=keep, progress=not args.no_progress, **overrides)
+    keep = [(s, c) for s in scenarios for c in controllers]
+    records, kept = run_study(scenarios, controllers, seeds, keep_traces=keep, progress=progress, **overrides)
     write_records(records, out)
     rows = summarize(records)
     table = format_table(rows)
@@ -353,13 +363,14 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(table)
     figs = [figure_tracking(kept, out)]
-    if "paper-3" in args.scenario:
+    if "paper-3" in scenarios:
         figs.append(figure_estimation(kept, out, "paper-3"))
-        for c in args.controller:
+        for c in controllers:
             figs.append(figure_wrenches(kept[("paper-3", c)], out))
     n_runs = len(records)
-    if args.sweep:
-        recs = run_sweep(controllers=args.controller, progress=not args.no_progress, **overrides)
+    recs: list[dict] = []
+    if sweep:
+        recs = run_sweep(controllers=controllers, progress=progress, **overrides)
         write_records(recs, out, "sweep")
         text = format_sweep(recs)
         (out / "sweep.txt").write_text(text + "\n")
@@ -370,4 +381,4 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{n_runs} runs in {time.perf_counter() - t0:.1f} s; results in {out}/ (results.json, results.csv, table.txt)")
     for f in figs:
         print(f"  figure: {f}")
-    return 0
+    return {"records": records, "rows": rows, "sweep": recs, "figures": figs}

@@ -1,4 +1,4 @@
-"""The SB3 adapters: spaces, checkers, episode ends, seeding, VecEnv attribute access, shaping, randomization."""
+"""The single-environment RL face and what every face shares: checkers, feature layouts, shaping, randomization."""
 
 from __future__ import annotations
 
@@ -9,16 +9,18 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from gymnasium.utils.env_checker import check_env as gym_check_env  # noqa: E402
-from stable_baselines3.common.env_checker import check_env as sb3_check_env  # noqa: E402
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import coopmanip_env  # noqa: E402
-from baselines.adapters import (  # noqa: E402
-    ERROR_FIELDS, FULL_FIELDS, TRACKING_FIELDS, CentralizedEnv, DomainRandomization, FaultRandomization,
-    ObservationFeatures, RandomizedParallelEnv, RewardShaping, SharedPolicyVecEnv,
+import coopmanip_env
+from baselines.rl.centralized import CentralizedEnv
+from baselines.rl.features import ERROR_FIELDS, FULL_FIELDS, TRACKING_FIELDS, ObservationFeatures, RewardShaping, team_errors
+from baselines.rl.randomization import DomainRandomization, FaultRandomization, RandomizedParallelEnv, rl_scenario
+from coopmanip_env.observation import OBS, OBS_DIM
+from coopmanip_env.scenario import (
+    ConfigError,
+    make_scenario,
 )
-from coopmanip_env.observation import OBS, OBS_DIM  # noqa: E402
-from coopmanip_env.scenario import make_scenario  # noqa: E402
 
 SHORT = {"duration": 0.3, "dt": 0.05, "physics_substeps": 1}  # 6 control steps
 
@@ -58,7 +60,8 @@ def test_centralized_layout_is_one_observation_without_duplicates_plus_every_u()
     obs, *_ = env.step(a)
     pobs, *_ = penv.step({f"agent_{i}": a[6 * i : 6 * i + 6].astype(np.float64) for i in range(4)})
     for i in range(4):
-        np.testing.assert_array_equal(obs[OBS_DIM - 6 + 6 * i : OBS_DIM + 6 * i], pobs[f"agent_{i}"][OBS.slices["u"]].astype(np.float32))
+        u_i = pobs[f"agent_{i}"][OBS.slices["u"]].astype(np.float32)
+        np.testing.assert_array_equal(obs[OBS_DIM - 6 + 6 * i : OBS_DIM + 6 * i], u_i)
 
 
 def test_error_features_are_the_tracking_errors():
@@ -70,88 +73,8 @@ def test_error_features_are_the_tracking_errors():
     np.testing.assert_allclose(f[0:3], o[OBS.slices["p"]] - o[OBS.slices["p_ref"]], atol=1e-6)
     np.testing.assert_allclose(f[12:15], o[OBS.slices["a_ref"]], atol=1e-6)
     assert np.linalg.norm(f[3:6]) > 0.02  # the 0.1 rad rotation offset shows in sigma~
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="nonsense"):
         ObservationFeatures(("p_err", "nonsense"), 4)
-
-
-def test_shared_vecenv_spaces_and_one_hot():
-    venv = SharedPolicyVecEnv("paper-1", n_envs=2, seed=0, **SHORT)
-    assert venv.num_envs == 8
-    obs = venv.reset()
-    assert obs.shape == (8, OBS_DIM + 4) and obs.dtype == np.float32
-    np.testing.assert_array_equal(obs[:, OBS_DIM:], np.tile(np.eye(4, dtype=np.float32), (2, 1)))
-    # each slot's observation is its agent's observation (own u)
-    penv = coopmanip_env.parallel_env("paper-1", action_mode="normalized", action_scale=(1.0, 0.5), **SHORT)
-    pobs, _ = penv.reset(seed=0)
-    for i in range(4):
-        np.testing.assert_array_equal(obs[i, :OBS_DIM], pobs[f"agent_{i}"].astype(np.float32))
-
-
-def test_shared_vecenv_time_limit_is_a_truncation_with_terminal_observation():
-    venv = SharedPolicyVecEnv("paper-1", n_envs=2, seed=5, **SHORT)
-    ref = coopmanip_env.parallel_env("paper-1", action_mode="normalized", action_scale=(1.0, 0.5), **SHORT)
-    robs, _ = ref.reset(seed=5)  # copy 0 is seeded 5
-    venv.reset()
-    actions = np.full((8, 6), 0.25, dtype=np.float32)  # exact in float32
-    for k in range(6):
-        obs, rews, dones, infos = venv.step(actions)
-        robs, rrew, _, rtrunc, _ = ref.step({a: np.full(6, 0.25) for a in ref.possible_agents})
-        assert np.all(rews[:4] == np.float32(rrew["agent_0"]))  # the team reward in every slot
-        if k < 5:
-            assert not dones.any()
-            assert all(not i["TimeLimit.truncated"] and "terminal_observation" not in i for i in infos)
-    assert dones.all() and rtrunc["agent_0"]
-    for i in range(8):
-        assert infos[i]["TimeLimit.truncated"] is True
-        assert infos[i]["terminal_observation"].shape == (OBS_DIM + 4,)
-    for i in range(4):
-        np.testing.assert_array_equal(infos[i]["terminal_observation"][:OBS_DIM], robs[f"agent_{i}"].astype(np.float32))
-    # auto-reset: the returned observation starts a new episode (t = 0)
-    assert np.all(obs[:, 0] == 0.0) and np.all(infos[0]["terminal_observation"][0] > 0.29)
-
-
-def test_shared_vecenv_termination_is_not_a_truncation():
-    venv = SharedPolicyVecEnv("paper-1", n_envs=1, seed=0, max_position_error=1e-4, **SHORT)
-    venv.reset()
-    for _ in range(6):
-        obs, rews, dones, infos = venv.step(np.ones((4, 6), dtype=np.float32))
-        if dones.any():
-            break
-    assert dones.all()
-    for i in range(4):
-        assert infos[i]["TimeLimit.truncated"] is False
-        assert "terminal_observation" in infos[i]
-        assert "max_position_error" in infos[i]["termination_reason"]
-
-
-def test_shared_vecenv_seeding_through_ppo():
-    from stable_baselines3 import PPO
-
-    def first_obs(seed):
-        venv = SharedPolicyVecEnv("paper-1", n_envs=2, **SHORT)
-        model = PPO("MlpPolicy", venv, seed=seed, n_steps=8, batch_size=8, policy_kwargs={"net_arch": [4]}, device="cpu")
-        return model.env.reset(), venv
-
-    a, venv = first_obs(3)
-    b, _ = first_obs(3)
-    c, _ = first_obs(4)
-    np.testing.assert_array_equal(a, b)
-    assert not np.array_equal(a, c)  # the sensor noise differs
-    # seed() returns one seed per slot: copy j gets seed + j
-    assert venv.seed(10) == [10] * 4 + [11] * 4
-
-
-def test_shared_vecenv_attribute_access():
-    venv = SharedPolicyVecEnv("paper-1", n_envs=2, seed=0, **SHORT)
-    venv.reset()
-    assert venv.get_attr("dt") == [0.05] * 8
-    assert venv.get_attr("render_mode", indices=[0, 5]) == [None, None]
-    venv.set_attr("marker", 7, indices=[5])
-    assert not hasattr(venv.envs[0], "marker") and venv.envs[1].marker == 7
-    states = venv.env_method("state")
-    assert len(states) == 8 and states[0].shape == (13,)
-    assert venv.env_method("state", indices=2)[0].shape == (13,)
-    assert venv.env_is_wrapped(object) == [False] * 8
 
 
 def test_reward_shaping():
@@ -165,9 +88,9 @@ def test_reward_shaping():
     obs[13] = 0.05  # v~ = 0.05 m/s: one sliding scale
     assert RewardShaping(sliding_weight=1.0)(0.0, False, obs) == pytest.approx(-1.0)
     assert 0 < RewardShaping(transform="exp", exp_scale=5.0, sliding_weight=1.0)(-3.0, False, obs) < 1
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="termination_penalty <= 0"):
         RewardShaping(termination_penalty=1.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="transform"):
         RewardShaping(transform="square")
 
 
@@ -201,5 +124,58 @@ def test_domain_randomization_draws_faults_and_masses_reproducibly():
 def test_domain_randomization_round_trips_through_a_dict():
     rnd = DomainRandomization(fault=FaultRandomization(probability=0.5, efficiency=(0.3, 1.0)), mass=(0.7, 1.4))
     assert DomainRandomization.from_dict(rnd.to_dict()) == rnd
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="mass"):
         DomainRandomization(mass=(1.2, 0.8))
+
+
+def test_shaping_of_a_batch_is_the_shaping_of_each_row_bit_for_bit():
+    rng = np.random.default_rng(3)
+    errors = rng.normal(0.0, 0.05, (7, 12))
+    rewards = -rng.uniform(0.0, 2.0, 7)
+    terminated = rng.random(7) < 0.3
+    for s in (RewardShaping(), RewardShaping(transform="exp", exp_scale=5.0, sliding_weight=1.0, termination_penalty=-2.0),
+              RewardShaping(sliding_weight=0.5, sliding_gain=2.0, sliding_scales=(0.1, 0.2), offset=1.5)):
+        batch = s.batch(rewards, terminated, errors)
+        for b in range(7):
+            assert s.batch(rewards[b : b + 1], terminated[b : b + 1], errors[b : b + 1])[0] == batch[b]
+    # the single-step call reads the errors from the observation (R = R_ref: sigma~ = 0, w~ = w - w_ref)
+    o = np.zeros(OBS_DIM)
+    o[OBS.slices["R"]] = o[OBS.slices["R_ref"]] = np.eye(3).ravel()
+    o[OBS.slices["p"]] = (0.01, -0.02, 0.03)
+    o[OBS.slices["v"]] = (0.04, 0.0, -0.01)
+    s = RewardShaping(sliding_weight=1.0)
+    e = team_errors(o[None, None])
+    assert s(-0.5, False, o) == s.batch(np.array([-0.5]), np.array([False]), e)[0]
+    cost = 0.5 + 1.0 * np.linalg.norm(o[OBS.slices["v"]] + 0.5 * o[OBS.slices["p"]]) / 0.05  # v_ref = 0, w = 0
+    assert s(-0.5, False, o) == pytest.approx(-cost, rel=1e-12)
+    with pytest.raises(ValueError, match="tracking errors"):
+        s.batch(np.array([-0.5]), np.array([False]))
+    with pytest.raises(ValueError, match="observation"):
+        s(-0.5, False)
+
+
+def test_shared_layout_is_the_agents_own_features_and_a_one_hot_id():
+    penv = coopmanip_env.parallel_env("paper-1", initial_pose_offset=(0.1, -0.2, 0.05, 0.0, 0.0, 0.1))
+    obs, _ = penv.reset(seed=2)
+    penv.step({a: np.full(6, 0.1 * (i + 1)) for i, a in enumerate(penv.possible_agents)})
+    obs, *_ = penv.step({a: np.full(6, 0.1 * (i + 1)) for i, a in enumerate(penv.possible_agents)})
+    arr = np.stack([obs[a] for a in penv.possible_agents])
+    f = ObservationFeatures(TRACKING_FIELDS, 4)
+    rows = f.learner("shared", arr[None])
+    assert rows.shape == (4, f.dim_agent + 4) == (4, f.dim("shared")) and rows.dtype == np.float32
+    cen = f.learner("centralized", arr[None])
+    assert cen.shape == (1, f.dim_centralized)
+    for i in range(4):
+        np.testing.assert_array_equal(rows[i, : f.shared_dim], cen[0, : f.shared_dim])  # the shared blocks, once per agent
+        np.testing.assert_array_equal(rows[i, f.shared_dim : f.dim_agent], arr[i, OBS.slices["u"]].astype(np.float32))
+        np.testing.assert_array_equal(rows[i, f.dim_agent :], np.eye(4, dtype=np.float32)[i])
+    with pytest.raises(ValueError, match="mode"):
+        f.learner("decentralized", arr[None])
+
+
+def test_rl_scenario_is_the_rl_interface_under_the_overrides():
+    cfg = rl_scenario("paper-2", dt=0.1, physics_substeps=10)
+    assert cfg.action_mode == "normalized" and cfg.dt == 0.1 and cfg.physics_substeps == 10
+    assert tuple(cfg.action_scale) == (1.0, 0.5) and cfg.faults == make_scenario("paper-2").faults
+    with pytest.raises(ConfigError, match="normalized"):
+        rl_scenario("paper-1", action_mode="raw")

@@ -9,11 +9,18 @@ import math
 import numpy as np
 import pytest
 
-from controllers import reproduce
-from controllers.reproduce import format_sweep, format_table, main, run_sweep, summarize, write_records
+from baselines import cli
+from baselines.study import reproduce
+from baselines.study.reproduce import format_sweep, format_table, run_sweep, summarize, write_records
+from controllers.runner import simulate
+
+
+def main(argv):
+    return cli.main(["reproduce", *argv])
 
 PNG = b"\x89PNG\r\n\x1a\n"
-RECORD_KEYS = ("scenario", "controller", "seed", "position_error_mm", "orientation_error", "fuel_force", "fuel_torque", "diverged")
+RECORD_KEYS = ("scenario", "controller", "seed", "position_error_mm", "orientation_error", "fuel_force", "fuel_torque",
+               "diverged")
 
 
 def _is_png(path) -> bool:
@@ -45,7 +52,7 @@ def test_study_writes_one_tidy_record_per_run(study):
     with open(study / "results.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 4 and set(RECORD_KEYS) <= rows[0].keys()
-    for row, rec in zip(rows, records):
+    for row, rec in zip(rows, records, strict=True):
         assert row["scenario"] == rec["scenario"] and int(row["seed"]) == rec["seed"]
         assert float(row["position_error_mm"]) == pytest.approx(rec["position_error_mm"], rel=1e-12)
 
@@ -65,7 +72,7 @@ def test_summarize_gives_mean_and_spread_over_seeds(study):
     records = json.loads((study / "results.json").read_text())
     rows = {(r["scenario"], r["controller"]): r for r in summarize(records)}
     assert set(rows) == {("paper-1", "indirect"), ("paper-3", "indirect")}
-    for (scenario, ctrl), row in rows.items():
+    for (scenario, _ctrl), row in rows.items():
         mine = [r for r in records if r["scenario"] == scenario]
         assert row["runs"] == 2 and row["diverged"] == 0
         for m in reproduce.METRICS:
@@ -74,7 +81,8 @@ def test_summarize_gives_mean_and_spread_over_seeds(study):
             assert row[m + "_std"] == pytest.approx(vals.std(ddof=1), rel=1e-12)
     assert format_table(list(rows.values())) + "\n" == (study / "table.txt").read_text()
     # synthetic: one seed has zero spread; divergences are counted
-    recs = [dict(scenario="s", controller="c", diverged=d, **{m: v for m in reproduce.METRICS}) for v, d in ((1.0, False), (3.0, True))]
+    recs = [dict(scenario="s", controller="c", diverged=d, **dict.fromkeys(reproduce.METRICS, v))
+            for v, d in ((1.0, False), (3.0, True))]
     (row,) = summarize(recs)
     assert row["runs"] == 2 and row["diverged"] == 1
     assert row["position_error_mm"] == 2.0 and row["position_error_mm_std"] == pytest.approx(math.sqrt(2.0))
@@ -84,7 +92,8 @@ def test_summarize_gives_mean_and_spread_over_seeds(study):
 
 def test_sweep_records_scale_and_saturation_mode(tmp_path):
     recs = run_sweep(scales=(0.9, 1.0), modes=("command",), controllers=("indirect",), duration=5.0, progress=False)
-    assert [(r["scale"], r["saturation_mode"], r["controller"]) for r in recs] == [(0.9, "command", "indirect"), (1.0, "command", "indirect")]
+    assert [(r["scale"], r["saturation_mode"], r["controller"]) for r in recs] == [(0.9, "command", "indirect"),
+                                                                                  (1.0, "command", "indirect")]
     for r in recs:
         assert r["scenario"] == "paper-3" and r["steps"] == 500
         assert 0 <= r["final_estimate_error"] <= r["max_estimate_error"] < 1.0
@@ -93,14 +102,17 @@ def test_sweep_records_scale_and_saturation_mode(tmp_path):
     write_records(recs, tmp_path, "sweep")
     back = json.loads((tmp_path / "sweep.json").read_text())
     assert [r["scale"] for r in back] == [0.9, 1.0] and all(r["saturation_mode"] == "command" for r in back)
-    assert (tmp_path / "sweep.csv").read_text().splitlines()[0].split(",")[-4:] == ["scale", "saturation_mode", "final_estimate_error", "max_estimate_error"]
+    header = (tmp_path / "sweep.csv").read_text().splitlines()[0].split(",")
+    assert header[-4:] == ["scale", "saturation_mode", "final_estimate_error", "max_estimate_error"]
     text = format_sweep(recs)
     assert "saturation on the command" in text and "indirect" in text
     assert _is_png(reproduce.figure_sweep(recs, tmp_path))
 
 
 def test_main_with_sweep(tmp_path):
-    assert main(["--duration", "2", "--scenario", "paper-1", "--controller", "indirect", "--out", str(tmp_path), "--sweep", "--no-progress"]) == 0
+    argv = ["--duration", "2", "--scenario", "paper-1", "--controller", "indirect", "--out", str(tmp_path), "--sweep",
+            "--no-progress"]
+    assert main(argv) == 0
     sweep = json.loads((tmp_path / "sweep.json").read_text())
     assert {r["saturation_mode"] for r in sweep} == {"command", "delivered"} and len(sweep) == 12
     assert (tmp_path / "sweep.txt").is_file() and _is_png(tmp_path / "sweep_paper-3.png")
@@ -112,3 +124,16 @@ def test_bad_arguments_are_refused(tmp_path):
         main(["--seeds", "0", "--out", str(tmp_path)])
     with pytest.raises(SystemExit):
         main(["--scenario", "paper-9", "--out", str(tmp_path)])
+
+
+def test_run_study_with_seeds_matches_single_runs(monkeypatch):
+    monkeypatch.setattr(reproduce, "SEED_CHUNK", 2)  # 3 seeds: one batch of 2 and a single run
+    records, kept = reproduce.run_study(["paper-2"], ["indirect"], seeds=3, keep_traces=[("paper-2", "indirect")],
+                                        progress=False, duration=2.0)
+    assert [r["seed"] for r in records] == [0, 1, 2]
+    for rec in records:
+        assert rec == simulate("paper-2", "indirect", seed=rec["seed"], duration=2.0).record()
+    res, ref = kept[("paper-2", "indirect")], simulate("paper-2", "indirect", seed=0, duration=2.0)
+    assert res.steps == ref.steps and res.record() == ref.record()
+    for key in ("t", "position_error", "orientation_error", "commanded", "produced", "delivered", "theta_hat"):
+        assert np.array_equal(res.traces[key], ref.traces[key]), key

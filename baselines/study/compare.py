@@ -1,13 +1,13 @@
-"""``coopmanip compare``: every policy against every paper scenario, as a table and plots.
+"""Every policy against every paper scenario, as a table and plots (``coopmanip compare``).
 
 ::
 
     coopmanip compare --episodes 3 --out results/compare
     coopmanip compare --episodes 1 --duration 60 --policies zero indirect rl --out /tmp/cmp
 
-Runs :func:`baselines.evaluate.evaluate` for each policy (default: zero, nominal, indirect,
+Runs :func:`baselines.study.evaluate.evaluate` for each policy (default: zero, nominal, indirect,
 direct, rl) on each scenario (default: paper-1, paper-2, paper-3) with seeds ``seed ..
-seed + K - 1``; prints the markdown table (mean ± std over seeds, each policy's control period)
+seed + K - 1``; prints the markdown table (mean ± spread over seeds, each policy's control period)
 and writes to OUT: ``table.md``, ``records.json``, ``summary.json`` and, per scenario,
 ``tracking_<scenario>.png`` (position and orientation error against time of every policy,
 first seed, fault times dashed).
@@ -15,15 +15,16 @@ first seed, fault times dashed).
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from baselines.evaluate import evaluate, load_policy, markdown_table, summarize, write_results
+from baselines.study.evaluate import evaluate, markdown_table, summarize, write_results
+from baselines.study.policies import load_policy
 from coopmanip_env.scenario import make_scenario
 
+#: the table's policies, in its order
 POLICIES = ("zero", "nominal", "indirect", "direct", "rl")
 SCENARIOS = ("paper-1", "paper-2", "paper-3")
 
@@ -62,7 +63,8 @@ def compare(
     policies: tuple[str, ...] = POLICIES, scenarios: tuple[str, ...] = SCENARIOS, episodes: int = 1, seed0: int = 0,
     out: Path | None = None, **overrides: Any,
 ) -> tuple[list[dict], list[dict], str]:
-    """(records, summary, markdown table); writes files to ``out`` if given."""
+    """(records, summary, markdown table); writes files to ``out`` if given. A policy that cannot
+    be loaded (no model directory, or stable-baselines3 missing for an RL one) is skipped with a message."""
     loaded = {}
     for spec in policies:
         try:
@@ -72,7 +74,7 @@ def compare(
     records: list[dict] = []
     for scen in scenarios:
         runs = {}
-        for spec, pol in loaded.items():
+        for pol in loaded.values():
             recs, results = evaluate(pol, scen, episodes, seed0, keep_traces=True, **overrides)
             records.extend(recs)
             runs[recs[0]["policy"]] = results[0]
@@ -85,24 +87,3 @@ def compare(
         write_results(out, records, summary)
         (out / "table.md").write_text(table + "\n")
     return records, summary, table
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="coopmanip compare", description="Every policy against every paper scenario: table and plots.")
-    p.add_argument("--episodes", type=int, default=1, help="seeds per (policy, scenario)")
-    p.add_argument("--seed", type=int, default=0, help="first seed")
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--policies", nargs="+", default=list(POLICIES), help=f"default: {' '.join(POLICIES)} (a model directory works too)")
-    p.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
-    p.add_argument("--duration", type=float, default=None, help="shorten every episode [s] (default: the scenario's, 200 s)")
-    a = p.parse_args(argv)
-    overrides = {"duration": a.duration} if a.duration is not None else {}
-    out = Path(a.out)
-    _, _, table = compare(tuple(a.policies), tuple(a.scenarios), a.episodes, a.seed, out=out, **overrides)
-    print(table)
-    print(f"\ntable, records and plots in {out}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

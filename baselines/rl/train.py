@@ -1,4 +1,4 @@
-"""``coopmanip train``: train an SB3 policy (PPO, SAC or TD3) on a scenario.
+"""Training an SB3 policy (PPO, SAC or TD3) on a scenario (``coopmanip train``, :mod:`baselines.cli`).
 
 ::
 
@@ -6,8 +6,9 @@
     coopmanip train ... --out runs/ppo1 --resume            # continue from the last checkpoint
     coopmanip train ... --dt 0.05 --duration 40 --randomize fault mass=0.8:1.2
 
-Everything not given on the command line comes from :mod:`baselines.hyperparams`. The output
-directory holds:
+The learner acts on :class:`baselines.rl.vec_env.CoopManipVecEnv` (the batched core; adapter
+``centralized`` or ``shared`` is its ``mode``). Everything not given on the command line comes
+from :mod:`baselines.hyperparams`. The output directory holds:
 
 - ``model.zip`` (the SB3 model), ``vecnormalize.pkl`` (observation/reward normalization
   statistics), ``config.json`` (the run config: algorithm and its arguments, adapter,
@@ -21,7 +22,6 @@ directory holds:
 
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import platform
@@ -33,10 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from baselines.adapters import (
-    CentralizedEnv, DomainRandomization, FaultRandomization, RewardShaping, SharedPolicyVecEnv,
-)
-from baselines.hyperparams import ACTIVATIONS, ALGOS, run_config
+from baselines.hyperparams import ACTIVATIONS, run_config
+from baselines.rl.centralized import CentralizedEnv
+from baselines.rl.features import NAMED_FIELDS, RewardShaping
+from baselines.rl.randomization import DomainRandomization, rl_scenario
 
 MODEL_FILE = "model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
@@ -44,6 +44,11 @@ CONFIG_FILE = "config.json"
 CURVE_FILE = "training_curve.png"
 CKPT_DIR = "checkpoints"
 CKPT_PREFIX = "model"
+
+#: physics step [s] that ``--dt`` keeps by choosing the sub-steps (the scripted controllers' control period)
+PHYSICS_DT = 0.01
+#: a checkpoint every this many timesteps, unless asked otherwise
+CHECKPOINT_FREQ = 100_000
 
 #: ``--randomize NAME[=LO:HI]`` defaults
 RANDOMIZE_DEFAULTS: dict[str, Any] = {
@@ -56,7 +61,9 @@ RANDOMIZE_DEFAULTS: dict[str, Any] = {
 
 
 def parse_randomize(items: list[str] | None) -> dict | None:
-    """``["fault", "mass=0.8:1.2"]`` -> the ``DomainRandomization`` dict of the run config."""
+    """``["fault", "mass=0.8:1.2"]`` -> the ``DomainRandomization`` dict of the run config.
+
+    Raises ``ValueError`` naming the item for an unknown name or a range that is not ``LO:HI``."""
     if not items:
         return None
     d: dict[str, Any] = {}
@@ -66,12 +73,12 @@ def parse_randomize(items: list[str] | None) -> dict | None:
                 continue
             name, _, rng = part.partition("=")
             if name not in RANDOMIZE_DEFAULTS:
-                raise SystemExit(f"--randomize: unknown item {name!r}; known: {sorted(RANDOMIZE_DEFAULTS)}")
+                raise ValueError(f"--randomize: unknown item {name!r}; known: {sorted(RANDOMIZE_DEFAULTS)}")
             if rng:
                 try:
                     lo, hi = (float(x) for x in rng.split(":"))
                 except ValueError:
-                    raise SystemExit(f"--randomize {part!r}: expected NAME=LO:HI") from None
+                    raise ValueError(f"--randomize {part!r}: expected NAME=LO:HI") from None
             else:
                 lo, hi = RANDOMIZE_DEFAULTS[name]
             if name == "fault":
@@ -83,10 +90,16 @@ def parse_randomize(items: list[str] | None) -> dict | None:
 
 
 # -----------------------------------------------------------------------------------------
-# Building blocks (also used by baselines.evaluate and the tests)
+# Building blocks (also used by baselines.rl.policy and the tests)
 # -----------------------------------------------------------------------------------------
-def _env_kwargs(env_cfg: dict) -> dict:
-    over = {k: (tuple(v) if isinstance(v, list) else v) for k, v in env_cfg["overrides"].items()}
+def scenario_overrides(env_cfg: dict) -> dict:
+    """The scenario fields a run config's ``env`` section sets (JSON lists back to tuples)."""
+    return {k: (tuple(v) if isinstance(v, list) else v) for k, v in env_cfg["overrides"].items()}
+
+
+def env_kwargs(env_cfg: dict) -> dict:
+    """The CoopManipVecEnv / CentralizedEnv keyword arguments of a run config's ``env`` section."""
+    over = scenario_overrides(env_cfg)
     return {
         "fields": tuple(env_cfg["fields"]),
         "randomization": DomainRandomization.from_dict(env_cfg.get("randomization")),
@@ -97,29 +110,25 @@ def _env_kwargs(env_cfg: dict) -> dict:
 
 def make_single_env(cfg: dict, scenario: str | None = None, **extra: Any) -> CentralizedEnv:
     """One :class:`CentralizedEnv` built from a run config (``extra`` overrides scenario fields)."""
-    kw = _env_kwargs(cfg["env"])
+    kw = env_kwargs(cfg["env"])
     kw.update(extra)
     return CentralizedEnv(scenario or cfg["scenario"], **kw)
 
 
 def make_vec_env(cfg: dict, seed: int | None, monitor_file: str | None = None):
-    """The training VecEnv of a run config: adapter, ``n_envs`` copies, VecMonitor (not normalized)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+    """The training VecEnv of a run config: ``n_envs`` copies in a :class:`CoopManipVecEnv` of the
+    config's adapter (``mode``), in a ``VecMonitor`` (not normalized)."""
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from baselines.rl.vec_env import CoopManipVecEnv
 
     env_cfg = cfg["env"]
-    n = int(env_cfg["n_envs"])
-    if env_cfg["adapter"] == "centralized":
-        venv = DummyVecEnv([lambda: make_single_env(cfg) for _ in range(n)])
-        if seed is not None:
-            venv.seed(seed)
-    elif env_cfg["adapter"] == "shared":
-        venv = SharedPolicyVecEnv(cfg["scenario"], n, seed=seed, **_env_kwargs(env_cfg))
-    else:
-        raise ValueError(f"unknown adapter {env_cfg['adapter']!r}; use 'centralized' or 'shared'")
+    venv = CoopManipVecEnv(cfg["scenario"], int(env_cfg["n_envs"]), mode=env_cfg["adapter"], seed=seed, **env_kwargs(env_cfg))
     return VecMonitor(venv, filename=monitor_file)
 
 
 def algo_class(name: str):
+    """The SB3 algorithm class by name (``ppo``, ``sac``, ``td3``)."""
     from stable_baselines3 import PPO, SAC, TD3
 
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[name]
@@ -154,6 +163,7 @@ def latest_checkpoint(out: Path) -> tuple[Path, int] | None:
 
 
 def versions() -> dict:
+    """Versions of Python and of the learning libraries (recorded in the run config)."""
     import gymnasium
     import pettingzoo
     import stable_baselines3
@@ -176,6 +186,7 @@ def _json_default(o: Any) -> Any:
 
 
 def save_config(cfg: dict, path: Path) -> None:
+    """Write the run config as JSON."""
     path.write_text(json.dumps(cfg, indent=2, default=_json_default) + "\n")
 
 
@@ -186,15 +197,17 @@ def build_config(
     algo: str, scenario: str, timesteps: int, seed: int, *, dt: float | None = None, substeps: int | None = None,
     duration: float | None = None, adapter: str | None = None, n_envs: int | None = None,
     randomize: dict | None = None, algo_overrides: dict | None = None, env_overrides: dict | None = None,
-    checkpoint_freq: int = 100_000,
+    checkpoint_freq: int = CHECKPOINT_FREQ,
 ) -> dict:
-    """The run config: :func:`baselines.hyperparams.run_config` plus the command line's choices."""
+    """The run config: :func:`baselines.hyperparams.run_config` plus the command line's choices.
+
+    ``dt`` without ``substeps`` keeps the physics step at :data:`PHYSICS_DT`."""
     cfg = run_config(algo, scenario)
     env = cfg["env"]
     if dt is not None:
         env["overrides"]["dt"] = float(dt)
-        if substeps is None:  # keep the physics step at 0.01 s
-            env["overrides"]["physics_substeps"] = max(1, int(round(dt / 0.01)))
+        if substeps is None:  # keep the physics step at PHYSICS_DT
+            env["overrides"]["physics_substeps"] = max(1, round(dt / PHYSICS_DT))
     if substeps is not None:
         env["overrides"]["physics_substeps"] = int(substeps)
     if duration is not None:
@@ -215,7 +228,8 @@ def build_config(
     return cfg
 
 
-def train(cfg: dict, out: str | Path, resume: bool = False, progress_bar: bool = True, verbose: int = 0, threads: int = 1) -> dict:
+def train(cfg: dict, out: str | Path, resume: bool = False, progress_bar: bool = True, verbose: int = 0,
+          threads: int = 1) -> dict:
     """Train (or resume) the run of ``cfg`` into ``out``; returns the saved config."""
     import torch
     from stable_baselines3.common.callbacks import CheckpointCallback
@@ -249,11 +263,11 @@ def train(cfg: dict, out: str | Path, resume: bool = False, progress_bar: bool =
     else:
         gamma = float(cfg["algo_kwargs"].get("gamma", 0.99))
         venv = VecNormalize(venv, gamma=gamma, **norm)
-        kwargs = _algo_kwargs(cfg, int(np.prod(venv.action_space.shape)))
+        kwargs = _algo_kwargs(cfg, int(np.prod(venv.action_space.shape or ())))
         model = cls("MlpPolicy", venv, seed=cfg["seed"], device="cpu", tensorboard_log=str(out / "tb"), verbose=verbose, **kwargs)
         cfg["versions"] = versions()
         # provenance: the training scenario as it was (presets may be recalibrated later)
-        cfg["scenario_config"] = repr(make_single_env(cfg).config)
+        cfg["scenario_config"] = repr(rl_scenario(cfg["scenario"], **scenario_overrides(cfg["env"])))
         cfg["command"] = cfg.get("command") or "coopmanip train " + " ".join(sys.argv[1:])
         cfg["training"] = {"wall_time_s": 0.0, "num_timesteps": 0, "finished": False}
         save_config(cfg, out / CONFIG_FILE)
@@ -265,7 +279,8 @@ def train(cfg: dict, out: str | Path, resume: bool = False, progress_bar: bool =
     remaining = int(cfg["timesteps"]) - int(model.num_timesteps)
     t0 = time.perf_counter()
     if remaining > 0:
-        model.learn(total_timesteps=remaining, callback=callback, progress_bar=progress_bar, tb_log_name="run", reset_num_timesteps=ckpt is None)
+        model.learn(total_timesteps=remaining, callback=callback, progress_bar=progress_bar, tb_log_name="run",
+                    reset_num_timesteps=ckpt is None)
     wall = time.perf_counter() - t0
     model.save(str(out / MODEL_FILE))
     venv.save(str(out / VECNORM_FILE))
@@ -343,74 +358,8 @@ def plot_training_curve(out: str | Path) -> Path:
     return path
 
 
-def _fields(names: list[str]) -> list[str]:
-    from baselines.adapters import ERROR_FIELDS, FULL_FIELDS, TRACKING_FIELDS
-
-    named = {"full": FULL_FIELDS, "tracking": TRACKING_FIELDS, "error": ERROR_FIELDS}
-    if len(names) == 1 and names[0] in named:
-        return list(named[names[0]])
+def field_names(names: list[str]) -> list[str]:
+    """``--fields``: observation field names, or one named set (``full``, ``tracking``, ``error``)."""
+    if len(names) == 1 and names[0] in NAMED_FIELDS:
+        return list(NAMED_FIELDS[names[0]])
     return list(names)
-
-
-def _parse_value(s: str) -> Any:
-    try:
-        return json.loads(s)
-    except json.JSONDecodeError:
-        return s
-
-
-def _kv(item: str) -> tuple[str, Any]:
-    k, eq, v = item.partition("=")
-    if not eq or not k:
-        raise SystemExit(f"expected KEY=VALUE, got {item!r}")
-    return k, _parse_value(v)
-
-
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="coopmanip train", description="Train an SB3 policy on a coopmanip scenario.")
-    p.add_argument("--algo", choices=ALGOS, default="ppo")
-    p.add_argument("--scenario", default="paper-1")
-    p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default 200000; on --resume: the saved run's)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in OUT/checkpoints")
-    p.add_argument("--dt", type=float, default=None, help="control period [s] (default from hyperparams: 0.05; sub-steps keep the physics step at 0.01 s)")
-    p.add_argument("--substeps", type=int, default=None, help="RK4 sub-steps per control period")
-    p.add_argument("--duration", type=float, default=None, help="training episode length [s] (default from hyperparams: 40)")
-    p.add_argument("--adapter", choices=("centralized", "shared"), default=None)
-    p.add_argument("--n-envs", type=int, default=None, help="environment copies")
-    p.add_argument("--fields", nargs="+", default=None, help="observation fields (baselines.adapters), or one of: full, tracking, error")
-    p.add_argument("--randomize", nargs="*", default=None, metavar="NAME[=LO:HI]",
-                   help=f"domain randomization, any of {sorted(RANDOMIZE_DEFAULTS)} (defaults: {RANDOMIZE_DEFAULTS})")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override an algorithm argument (JSON value), e.g. learning_rate=1e-3")
-    p.add_argument("--env-set", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="override a scenario field for training (JSON value), e.g. reward_weights=[1,1,0.1]")
-    p.add_argument("--checkpoint-freq", type=int, default=100_000, help="checkpoint every this many timesteps")
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--verbose", type=int, default=0)
-    a = p.parse_args(argv)
-    out = Path(a.out)
-    if a.resume and latest_checkpoint(out) is not None:
-        cfg = {"timesteps": a.timesteps} if a.timesteps is not None else {}
-    else:
-        if (out / MODEL_FILE).exists() and not a.resume:
-            raise SystemExit(f"{out / MODEL_FILE} exists: choose another --out or pass --resume")
-        overrides = dict(_kv(item) for item in a.set)
-        env_set = dict(_kv(item) for item in a.env_set)
-        cfg = build_config(
-            a.algo, a.scenario, a.timesteps if a.timesteps is not None else 200_000, a.seed, dt=a.dt, substeps=a.substeps,
-            duration=a.duration, adapter=a.adapter, n_envs=a.n_envs, randomize=parse_randomize(a.randomize),
-            algo_overrides=overrides, checkpoint_freq=a.checkpoint_freq,
-            env_overrides={"fields": _fields(a.fields)} if a.fields else None,
-        )
-        cfg["env"]["overrides"].update(env_set)
-        cfg["command"] = "coopmanip train " + " ".join(argv if argv is not None else sys.argv[1:])
-    cfg = train(cfg, out, resume=a.resume, progress_bar=not a.no_progress, verbose=a.verbose, threads=a.threads)
-    t = cfg["training"]
-    print(f"trained {cfg['algo']} for {t['num_timesteps']} steps in {t['wall_time_s']:.0f} s -> {out}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,76 @@
+"""Summary statistics over seeds: the one helper every study table uses.
+
+For the values ``x_1 .. x_n`` of one metric over n runs (one per noise seed):
+
+- ``mean``: the arithmetic mean;
+- ``std``: the sample standard deviation, ``ddof = 1`` (:data:`DDOF`),
+  ``sqrt(sum (x - mean)^2 / (n - 1))``, the root of the unbiased variance; 0 when n = 1 (one
+  run has no spread to estimate; ``n`` says so);
+- ``median``: the middle value (the mean of the two middle ones for even n);
+- ``ci_low``, ``ci_high``: the two-sided Student-t confidence interval of the mean at
+  ``confidence`` (default 95 %), ``mean -+ t_{(1+c)/2, n-1} std / sqrt(n)``; None when n = 1.
+
+Seeds are independent noise realisations, so ``std`` with ``ddof = 1`` is the spread a reader
+should expect from one more seed, and the t interval is exact for normal errors and close for
+the handful of seeds a study runs. A NaN value (a run that took no step) makes every statistic
+NaN: it is reported, not dropped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["DDOF", "CONFIDENCE", "Summary", "summarize_values", "summarize_groups"]
+
+#: degrees of freedom removed in the spread (sample standard deviation)
+DDOF = 1
+#: confidence level of the interval of the mean
+CONFIDENCE = 0.95
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Statistics of one metric over n runs (module docstring)."""
+
+    n: int
+    mean: float
+    std: float
+    median: float
+    ci_low: float | None
+    ci_high: float | None
+
+    def as_dict(self, prefix: str) -> dict:
+        """``{prefix_mean, prefix_std, prefix_median, prefix_ci_low, prefix_ci_high}``."""
+        return {f"{prefix}_mean": self.mean, f"{prefix}_std": self.std, f"{prefix}_median": self.median,
+                f"{prefix}_ci_low": self.ci_low, f"{prefix}_ci_high": self.ci_high}
+
+
+def summarize_values(values: Iterable[float], confidence: float = CONFIDENCE) -> Summary:
+    """:class:`Summary` of ``values`` (at least one; ``confidence`` in (0, 1))."""
+    x = np.asarray(list(values), dtype=float)
+    if x.ndim != 1 or x.size == 0:
+        raise ValueError(f"summarize_values needs a non-empty sequence of numbers, got shape {x.shape}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    n = int(x.size)
+    mean = float(x.mean())
+    if n == 1:
+        return Summary(1, mean, 0.0, float(x[0]), None, None)
+    std = float(x.std(ddof=DDOF))
+    from scipy.stats import t as student_t
+
+    half = float(student_t.ppf(0.5 + confidence / 2, n - 1)) * std / np.sqrt(n)
+    return Summary(n, mean, std, float(np.median(x)), float(mean - half), float(mean + half))
+
+
+def summarize_groups(records: Sequence[dict], keys: Sequence[str], metrics: Sequence[str],
+                     confidence: float = CONFIDENCE) -> list[tuple[tuple, list[dict], dict[str, Summary]]]:
+    """Group ``records`` by ``keys`` (in first-seen order) and summarize each metric per group:
+    ``[(group key values, the group's records, {metric: Summary})]``."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return [(key, rs, {m: summarize_values([r[m] for r in rs], confidence) for m in metrics}) for key, rs in groups.items()]

@@ -1,0 +1,94 @@
+"""The ``coopmanip`` parser: every README invocation parses, help states the configured defaults, light imports."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from baselines import cli, hyperparams
+from baselines.rl import train as training
+from baselines.study import compare, reproduce
+from coopmanip_env.scenario import make_scenario
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def _help(*argv: str) -> str:
+    parser = cli.build_parser()
+    sub = parser.parse_args(list(argv)).parser  # the subcommand's parser
+    return " ".join(sub.format_help().split())  # one line: argparse wraps at the terminal width
+
+
+def test_every_invocation_in_the_readme_parses():
+    lines = [ln.split("#")[0].strip() for ln in README.read_text().splitlines()]
+    commands = []
+    for ln in lines:
+        for m in re.finditer(r"(?:^|`|&& )(coopmanip (?:reproduce|train|evaluate|compare)[^`&]*)", ln):
+            commands.append(m.group(1).strip())
+    assert len(commands) >= 8, commands
+    parser = cli.build_parser()
+    for cmd in commands:
+        argv = shlex.split(cmd)[1:]
+        argv = [a.replace("|", " ").split()[0] if "|" in a else a for a in argv]  # "ppo|sac|td3": the first choice
+        argv = ["paper-1" if a == "PATH" else ("1" if a in ("N", "K", "S") else ("/tmp/out" if a == "DIR" else a)) for a in argv]
+        if argv[0] == "train" and "--out" not in argv:
+            argv += ["--out", "/tmp/out"]
+        if argv[0] in ("evaluate", "compare") and "--out" not in argv:
+            argv += ["--out", "/tmp/out"]
+        a = parser.parse_args(argv)
+        assert a.command == argv[0], cmd
+
+
+def test_reproduce_help_states_the_presets_run_length(monkeypatch):
+    text = _help("reproduce")
+    durations = {make_scenario(s).duration for s in reproduce.SCENARIOS}
+    assert len(durations) == 1 and f"the preset's, {durations.pop():g} s" in text
+    assert f"default: {reproduce.OUT}" in text and "default: " + " ".join(reproduce.CONTROLLERS) in text
+
+    class Preset:
+        duration = 123.0
+
+    monkeypatch.setattr(cli, "make_scenario", lambda name: Preset())
+    assert "the preset's, 123 s" in _help("reproduce")  # read from the configuration, not written in the help
+
+
+def test_train_help_states_the_hyperparameters(monkeypatch):
+    over = hyperparams.ENV["default"]["overrides"]
+    text = _help("train", "--out", "x")
+    assert f"default from baselines.hyperparams: {over['dt']:g} s" in text
+    assert f"default from baselines.hyperparams: {over['duration']:g} s" in text
+    assert f"default: {hyperparams.DEFAULT_TIMESTEPS}" in text and f"{training.PHYSICS_DT:g} s" in text
+    monkeypatch.setitem(over, "dt", 0.37)
+    monkeypatch.setitem(over, "duration", 77.0)
+    monkeypatch.setattr(hyperparams, "DEFAULT_TIMESTEPS", 4321)
+    text = _help("train", "--out", "x")
+    assert "baselines.hyperparams: 0.37 s" in text and "baselines.hyperparams: 77 s" in text and "default: 4321" in text
+
+
+def test_compare_and_evaluate_help_state_their_defaults():
+    text = _help("compare", "--out", "x")
+    assert "default: " + " ".join(compare.POLICIES) in text and "default: " + " ".join(compare.SCENARIOS) in text
+    assert f"the scenario's, {make_scenario('paper-1').duration:g} s" in text
+    text = _help("evaluate", "--policy", "zero", "--out", "x")
+    for name in ("indirect", "direct-noproj", "nominal", "zero", "rl"):
+        assert name in text
+
+
+def test_bad_arguments_exit_with_usage(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["reproduce", "--seeds", "0"])
+    assert "--seeds" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(["nonsense"])
+
+
+def test_building_the_parser_imports_neither_torch_nor_sb3():
+    code = ("import sys; from baselines import cli; cli.build_parser().parse_args(['reproduce']); "
+            "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    assert out.stdout.split() == ["False", "False"]
