@@ -198,16 +198,21 @@ class BatchedSimulator:
         self.action_mode = mode
         self.parallel = self.n_threads > 1
         self.max_steps = np.array([max_steps_of(c, max_cycles) for c in cfgs], dtype=np.int64)
-        # constants (identical configs and horizons share the packing work and the trajectory)
+        # constants (identical configs and horizons share the packing work; equal trajectory
+        # vectors are stored once: a tabulated one can be large)
         packed: dict[tuple, tuple] = {}
+        rows_of: dict[bytes, int] = {}
         trajs: list[np.ndarray] = []
         n_faults = max(len(c.faults) for c in cfgs)
         rows = []
         for b, c in enumerate(cfgs):
             key = (id(c), int(self.max_steps[b]))
             if key not in packed:
-                trajs.append(pack_trajectory(c.trajectory, c.dt, int(self.max_steps[b])))
-                packed[key] = (pack_constants(c), pack_fault_events(c, n_faults), len(trajs) - 1)
+                t = pack_trajectory(c.trajectory, c.dt, int(self.max_steps[b]))
+                if t.tobytes() not in rows_of:
+                    rows_of[t.tobytes()] = len(trajs)
+                    trajs.append(t)
+                packed[key] = (pack_constants(c), pack_fault_events(c, n_faults), rows_of[t.tobytes()])
             rows.append(packed[key])
         self.params = np.stack([r[0] for r in rows])
         self.faults = np.stack([r[1] for r in rows])

@@ -32,6 +32,8 @@ def copy_step(
     without terminating. A refused action (code < 0) changes nothing.
     """
     pos = noise_pos[0]
+    if pos >= noise.shape[0]:  # the caller refills the buffer before a step; reading past it would read garbage
+        raise IndexError("copy_step: the noise buffer has no row left (refill it before stepping)")
     code, r = plant_step(plant, k[0], u, row_view(noise, pos), wrenches, obs, diag, work)
     if code < 0:
         return code, r, False
