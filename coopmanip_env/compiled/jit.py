@@ -124,8 +124,8 @@ def _choose() -> tuple[pathlib.Path | None, str | None]:
 
 
 def cache_dir() -> pathlib.Path | None:
-    """Where this version of the sources keeps its compiled kernels (None: no writable place)."""
-    return _choose()[0]
+    """Where this process caches its compiled kernels: the folder chosen at import (None: in memory only)."""
+    return _CACHE_DIR
 
 
 def _install_locator(folder: pathlib.Path) -> bool:
