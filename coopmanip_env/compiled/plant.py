@@ -35,8 +35,11 @@ from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.compiled.linalg import mm9, rot9
 from coopmanip_env.compiled.rotations import mrp9, quat_exp4, quat_to_rot9, rotation_error9
 from coopmanip_env.compiled.trajectories import REF_DIM, REFERENCE, reference_into
-from coopmanip_env.observation import OBS_DIM
+from coopmanip_env.observation import OBS, OBS_DIM
 from coopmanip_env.trajectory import pack_trajectory
+
+_REF_P, _REF_R, _REF_V = REFERENCE["p"].offset, REFERENCE["R"].offset, REFERENCE["v"].offset
+_REF_W, _REF_A, _REF_AL = REFERENCE["w"].offset, REFERENCE["a"].offset, REFERENCE["alpha"].offset
 
 #: Standard normal draws used by :func:`sense` per measurement.
 NOISE_DIM = 12
@@ -108,36 +111,55 @@ def sense(x: np.ndarray, noise_std: np.ndarray, z: np.ndarray) -> tuple:
     return o[0:3], o[3:12].reshape((3, 3)), o[12:15], o[15:18]
 
 
+# where observe_into writes (the observation layout, :data:`coopmanip_env.observation.OBS`):
+# time, the measured block [p, R, v, w] (18 entries, the order of sense9), the reference block
+# [p_ref, R_ref, v_ref, w_ref, a_ref, alpha_ref] (the packed reference's order), the actuator output
+_O_T = OBS.slices["t"].start
+_O_MEAS = OBS.slices["p"].start
+_O_REF = OBS.slices["p_ref"].start
+_O_U = OBS.slices["u"].start
+_O_SHARED = _O_U  # entries 0 .. _O_U - 1 are the same for every agent
+assert [OBS.slices[f].start - _O_MEAS for f in ("p", "R", "v", "w")] == [0, 3, 12, 15] and OBS.slices["w"].stop == _O_REF
+assert all(OBS.slices[f + "_ref" if f != "alpha" else "alpha_ref"].start - _O_REF == REFERENCE[f].offset
+           for f in ("p", "R", "v", "w", "a", "alpha")) and OBS.slices["alpha_ref"].stop == _O_U
+_E_POS, _E_ORI = 0, 1  # err_out: [|p~|, |sigma~|, p~ (3), sigma~ (3)] (the first entries of DIAG)
+_E_P, _E_S = 2, 5
+
+
 @njit
 def observe_into(
     t: float, x: np.ndarray, noise_std: np.ndarray, z: np.ndarray, ref: np.ndarray, produced: np.ndarray, po: int,
     obs_out: np.ndarray, err_out: np.ndarray,
 ) -> None:
     """:func:`observe` for a packed reference ``ref`` (REF_DIM,), into ``obs_out`` (N, OBS_DIM)
-    and ``err_out`` (8,) (no allocation); agent i's produced wrench is row ``po + i`` of
-    ``produced`` (rows, 6)."""
+    and ``err_out`` (8,) = [|p~|, |sigma~|, p~ (3), sigma~ (3)] (no allocation); agent i's
+    produced wrench is row ``po + i`` of ``produced`` (rows, 6)."""
     R = quat_to_rot9(x[3], x[4], x[5], x[6])
     n = obs_out.shape[0]
     o = obs_out
-    o[0, 0] = t
+    m = _O_MEAS
+    o[0, _O_T] = t
     # p, R, v, w (measured), unpacked with constant indices (a tuple indexed in a loop would be
     # copied to the stack first)
-    (o[0, 1], o[0, 2], o[0, 3], o[0, 4], o[0, 5], o[0, 6], o[0, 7], o[0, 8], o[0, 9], o[0, 10], o[0, 11], o[0, 12],
-     o[0, 13], o[0, 14], o[0, 15], o[0, 16], o[0, 17], o[0, 18]) = sense9(x, R, noise_std, z)
-    for j in range(24):  # p_ref, R_ref, v_ref, w_ref, a_ref, alpha_ref: the packed layout
-        o[0, 19 + j] = ref[j]
+    (o[0, m], o[0, m + 1], o[0, m + 2], o[0, m + 3], o[0, m + 4], o[0, m + 5], o[0, m + 6], o[0, m + 7], o[0, m + 8],
+     o[0, m + 9], o[0, m + 10], o[0, m + 11], o[0, m + 12], o[0, m + 13], o[0, m + 14], o[0, m + 15], o[0, m + 16],
+     o[0, m + 17]) = sense9(x, R, noise_std, z)
+    for j in range(REF_DIM):
+        o[0, _O_REF + j] = ref[j]
     for i in range(1, n):  # every agent sees the same measurement and reference
-        for j in range(43):
+        for j in range(_O_SHARED):
             o[i, j] = o[0, j]
     for i in range(n):
         for j in range(6):
-            o[i, 43 + j] = produced[po + i, j]
-    Rr = (ref[3], ref[4], ref[5], ref[6], ref[7], ref[8], ref[9], ref[10], ref[11])
-    e = tracking_errors9(_vec3(x, 0), R, _vec3(x, 7), _vec3(x, 10), _vec3(ref, 0), Rr, _vec3(ref, 12), _vec3(ref, 15))
-    err_out[2], err_out[3], err_out[4] = e[0], e[1], e[2]
-    err_out[5], err_out[6], err_out[7] = e[3], e[4], e[5]
-    err_out[0] = np.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-    err_out[1] = np.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
+            o[i, _O_U + j] = produced[po + i, j]
+    r = _REF_R
+    Rr = (ref[r], ref[r + 1], ref[r + 2], ref[r + 3], ref[r + 4], ref[r + 5], ref[r + 6], ref[r + 7], ref[r + 8])
+    e = tracking_errors9(_vec3(x, 0), R, _vec3(x, 7), _vec3(x, 10), _vec3(ref, _REF_P), Rr, _vec3(ref, _REF_V),
+                         _vec3(ref, _REF_W))
+    err_out[_E_P], err_out[_E_P + 1], err_out[_E_P + 2] = e[0], e[1], e[2]
+    err_out[_E_S], err_out[_E_S + 1], err_out[_E_S + 2] = e[3], e[4], e[5]
+    err_out[_E_POS] = np.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    err_out[_E_ORI] = np.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
 
 
 @njit
@@ -151,12 +173,12 @@ def observe(
     Returns (obs (N, OBS_DIM), errors (8,) = [|p~|, |sigma~|, p~ (3), sigma~ (3)]).
     """
     ref = np.empty(REF_DIM)
-    ref[0:3] = p_ref
-    ref[3:12] = R_ref.ravel()
-    ref[12:15] = v_ref
-    ref[15:18] = w_ref
-    ref[18:21] = a_ref
-    ref[21:24] = alpha_ref
+    ref[_REF_P : _REF_P + 3] = p_ref
+    ref[_REF_R : _REF_R + 9] = R_ref.ravel()
+    ref[_REF_V : _REF_V + 3] = v_ref
+    ref[_REF_W : _REF_W + 3] = w_ref
+    ref[_REF_A : _REF_A + 3] = a_ref
+    ref[_REF_AL : _REF_AL + 3] = alpha_ref
     obs = np.empty((produced.shape[0], OBS_DIM))
     err = np.empty(8)
     observe_into(t, x, noise_std, z, ref, produced, 0, obs, err)
@@ -212,6 +234,7 @@ FAULT_EVENT = Layout("fault event", [("time", 1), ("agent", 1), ("efficiency", 6
 DIAG = Layout("step diagnostics", [("position_error", 1), ("orientation_error", 1), ("p_error", 3),
                                    ("sigma_error", 3), ("effort", 1)])
 DIAG_DIM = DIAG.size()
+assert [DIAG[f].offset for f in ("position_error", "orientation_error", "p_error", "sigma_error")] == [_E_POS, _E_ORI, _E_P, _E_S]
 DIAG_SLICES = {name: (DIAG[name].offset if DIAG[name].size == 1 else DIAG[name].slice) for name in DIAG.names}
 
 #: Packed reference (REF_DIM,): the layout of :mod:`coopmanip_env.compiled.trajectories`.
