@@ -91,13 +91,15 @@ def team_errors(obs: np.ndarray) -> np.ndarray:
     same in every agent's row). One compiled :func:`coopmanip_env.compiled.plant.tracking_errors`
     call per team, so a batch gives exactly the single environment's numbers.
     """
-    out = np.empty((obs.shape[0], 12))
-    for b in range(obs.shape[0]):
-        o = obs[b, 0]
-        e = tracking_errors(o[_S["p"]], o[_S["R"]].reshape(3, 3), o[_S["v"]], o[_S["w"]],
-                            o[_S["p_ref"]], o[_S["R_ref"]].reshape(3, 3), o[_S["v_ref"]], o[_S["w_ref"]])
-        for j in range(4):
-            out[b, 3 * j : 3 * j + 3] = e[j]
+    B = obs.shape[0]
+    o = obs[:, 0]
+    p, v, w = o[:, _S["p"]], o[:, _S["v"]], o[:, _S["w"]]
+    p_ref, v_ref, w_ref = o[:, _S["p_ref"]], o[:, _S["v_ref"]], o[:, _S["w_ref"]]
+    R, R_ref = o[:, _S["R"]].reshape(B, 3, 3), o[:, _S["R_ref"]].reshape(B, 3, 3)
+    out = np.empty((B, 12))
+    for b in range(B):  # the views are taken once; the call per team is the compiled function's dispatch
+        out[b, 0:3], out[b, 3:6], out[b, 6:9], out[b, 9:12] = tracking_errors(p[b], R[b], v[b], w[b], p_ref[b], R_ref[b],
+                                                                              v_ref[b], w_ref[b])
     return out
 
 
