@@ -34,7 +34,8 @@ start again on demand).
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium.utils import seeding
@@ -131,7 +132,8 @@ class EpisodeArrays(NamedTuple):
 def max_steps_of(config: ScenarioConfig, max_cycles: int | None) -> int:
     """The episode's horizon in steps: ``config.n_steps``, capped by ``max_cycles`` (a positive
     integer or None; anything else is a :class:`ConfigError`)."""
-    if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1):
+    bad = isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1
+    if max_cycles is not None and bad:
         raise ConfigError(f"max_cycles must be a positive integer or None, got {max_cycles!r}")
     return config.n_steps if max_cycles is None else min(config.n_steps, int(max_cycles))
 
@@ -343,7 +345,7 @@ class BatchedSimulator:
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + b for b in range(B)]
         else:
-            seeds = list(seed)
+            seeds = list(seed)  # type: ignore[arg-type]
             if len(seeds) != B:
                 raise ValueError(f"seed must be None, an int or a list of num_envs={B} seeds, got {len(seeds)}")
         return self.reset_copies(range(B), seeds, np.empty((B, self.n_agents, OBS_DIM)))
@@ -495,6 +497,7 @@ class Simulator:
     # -- read-only face ------------------------------------------------------------------------
     @property
     def n_agents(self) -> int:
+        """Number of agents N."""
         return self._core.n_agents
 
     @property
@@ -582,7 +585,8 @@ class Simulator:
         if code != 0 or truncated:
             if code < 0:
                 bad = -1 - code
-                raise ActionError(f"action of {self.config.agent_names[bad]} must be finite (no NaN or inf), got {u[bad].tolist()}")
+                name = self.config.agent_names[bad]
+                raise ActionError(f"action of {name} must be finite (no NaN or inf), got {u[bad].tolist()}")
             self._ended = True
         self._obs = obs
         return StepResult(obs, wrenches, diag, code, r, truncated)

@@ -59,7 +59,7 @@ def test_reset_is_deterministic_and_unseeded_reset_continues_the_stream():
     a, b = Simulator(cfg), Simulator(cfg)
     ra, rb = a.reset(seed=5), b.reset(seed=5)
     start = a.state
-    for u, v in zip(ra, rb):
+    for u, v in zip(ra, rb, strict=True):
         assert u.tobytes() == v.tobytes()
     assert a.state.tobytes() == b.state.tobytes() and a.k == 0 and a.time == 0.0
     # the same seed again gives the same start, whatever happened in between
@@ -115,7 +115,7 @@ def test_a_refused_action_changes_nothing():
         sim.step(np.zeros((N, 5)))
     assert sim.k == twin.k == 1
     u = _rng_actions(3, 1)[0]
-    for x, y in zip(sim.step(u), twin.step(u)):  # the noise row was not consumed either
+    for x, y in zip(sim.step(u), twin.step(u), strict=True):  # the noise row was not consumed either
         assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
 
 
@@ -193,7 +193,7 @@ def test_each_termination_reason_is_worded_once(code):
     core.reset(seed=[0, 1])
     u = _action_for(code)
     for _ in range(200):
-        obs, rew, term, trunc, infos = env.step({a: u[i] for i, a in enumerate(env.possible_agents)})
+        _, _, term, _, infos = env.step({a: u[i] for i, a in enumerate(env.possible_agents)})
         core.step(np.stack([u, np.zeros((N, 6))]))
         if not env.agents:
             break
@@ -251,7 +251,7 @@ def test_batched_is_each_single_simulator_bit_for_bit(threads, monkeypatch):
     actions = _rng_actions(7, 150, N * B).reshape(150, B, N, 6)
     ends = 0
     for u in actions:
-        obs, rew, term, trunc = core.step(u)
+        obs, rew, _, trunc = core.step(u)
         for b, s in enumerate(sims):
             r = s.step(u[b])
             assert obs[b].tobytes() == r.obs.tobytes(), b
