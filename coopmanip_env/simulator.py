@@ -57,7 +57,7 @@ from coopmanip_env.compiled.plant import (
     pack_fault_events,
 )
 from coopmanip_env.compiled.rotations import expm_so3, rot_to_quat
-from coopmanip_env.compiled.trajectories import reference_eval
+from coopmanip_env.compiled.trajectories import REFERENCE, reference_eval
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.scenario import ConfigError, ScenarioConfig
 from coopmanip_env.trajectory import Reference, pack_trajectory, packed_reference
@@ -127,6 +127,11 @@ class EpisodeArrays(NamedTuple):
     noise: np.ndarray
     obs0: np.ndarray
     k0: int
+
+
+def _unpack_reference(packed: np.ndarray) -> Reference:
+    """A packed (REF_DIM,) reference as a :class:`Reference` of views."""
+    return Reference(*(REFERENCE.view(packed, name) for name in Reference._fields))
 
 
 def max_steps_of(config: ScenarioConfig, max_cycles: int | None) -> int:
@@ -302,8 +307,8 @@ class BatchedSimulator:
         """Copy b's state at t = 0: on the reference, moved by the configured offset (and the
         pose noise drawn from its generator), with the configured twist."""
         cfg = self.configs[b]
-        ref = reference_eval(0, 0.0, self.traj[self.traj_of[b]])
-        p_ref, R_ref = ref[0:3], ref[3:12].reshape(3, 3)
+        ref = _unpack_reference(reference_eval(0, 0.0, self.traj[self.traj_of[b]]))
+        p_ref, R_ref = ref.p, ref.R
         off = np.asarray(cfg.initial_pose_offset, dtype=float)
         if cfg.initial_pose_noise_std > 0:
             off = off + cfg.initial_pose_noise_std * self._rngs[b].standard_normal(6)
@@ -552,8 +557,7 @@ class Simulator:
 
     def reference(self, t: float) -> Reference:
         """The reference at time t [s] (any t; the trajectory's own ``evaluate``, checked)."""
-        r = packed_reference(self.config.trajectory, float(t))
-        return Reference(r[0:3], r[3:12].reshape(3, 3), r[12:15], r[15:18], r[18:21], r[21:24])
+        return _unpack_reference(packed_reference(self.config.trajectory, float(t)))
 
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, seed: int | None = None) -> ResetResult:
