@@ -33,6 +33,21 @@ def grasp_map(R: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 @njit_inline
+def grasp_map_inverse_mv_into(R: np.ndarray, r: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
+    """``out (6,) <- H(R, r)^-1 w = H(R, -r) w = [f; t - (R r) x f]`` for a wrench w = [f; t] (6,)
+    at P: the wrench at the grasp point r (3,) that produces it. R (3, 3); no allocation, out
+    must not alias w; ``R r`` in the order of :func:`mv`."""
+    a0 = 0.0 + R[0, 0] * r[0] + R[0, 1] * r[1] + R[0, 2] * r[2]
+    a1 = 0.0 + R[1, 0] * r[0] + R[1, 1] * r[1] + R[1, 2] * r[2]
+    a2 = 0.0 + R[2, 0] * r[0] + R[2, 1] * r[1] + R[2, 2] * r[2]
+    for k in range(6):
+        out[k] = w[k]
+    out[3] -= a1 * w[2] - a2 * w[1]
+    out[4] -= a2 * w[0] - a0 * w[2]
+    out[5] -= a0 * w[1] - a1 * w[0]
+
+
+@njit_inline
 def actuate1(c: float, lim: float, lam: float, mode: int) -> tuple:
     """One axis of one actuator: (produced, delivered) for the command c, limit lim >= 0 and
     efficiency lam in (0, 1]; ``mode`` 0: ``lam sat(c)`` (paper eq. 4), 1: ``sat(lam c)``."""

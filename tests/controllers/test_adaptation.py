@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from coopmanip_env.compiled.control.adaptation import MAX_LOG_STEP, B_matrix, ParameterBox, box_step_diag, bregman_divergence, metric, natural_velocity, project_box_diag, project_theta, spd_geodesic_step, theta_step
+from controllers.adaptation import MAX_LOG_STEP, B_matrix, ParameterBox, box_step_diag, bregman_divergence, metric, natural_velocity, project_box_diag, project_theta, spd_geodesic_step, theta_step
 from coopmanip_env.compiled.dynamics import is_physically_consistent, pseudo_inertia, theta_from_physical
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import coopmanip_env
-from coopmanip_env.compiled.control.adaptation import bregman_divergence
+from coopmanip_env.compiled.control.natural_gradient import bregman_divergence
 from controllers.base import Prior, default_prior
 from coopmanip_env.compiled.control.direct import DIVERGENCE_REASONS, G_ADAPT, R_HAT, STATE_DIM, THETA, direct_command, direct_update, direct_wrench
 from controllers.direct import DirectAdaptiveController, DirectAgent, DirectGains

@@ -25,7 +25,7 @@ import gymnasium
 import numpy as np
 import pytest
 
-from coopmanip_env.compiled.control.adaptation import bregman_divergence
+from coopmanip_env.compiled.control.natural_gradient import bregman_divergence
 from controllers.base import default_prior
 from coopmanip_env.compiled.control.indirect import EST, LAM, RHO, THETA, XI, indirect_command, indirect_update
 from controllers.indirect import IndirectAdaptiveController, IndirectGains, Leader

@@ -4,60 +4,66 @@ from __future__ import annotations
 
 import numpy as np
 
-from coopmanip_env.compiled.actuation import Y_r_T_into
-from coopmanip_env.compiled.control.adaptation import (
+from coopmanip_env.compiled.actuation import Y_r_T_into, grasp_map_inverse_mv_into
+from coopmanip_env.compiled.control.geodesic import (
     MIN_REL_EIG,
-    NATURAL_VELOCITY_WORK,
-    PROJECT_THETA_WORK,
     SPD_GEODESIC_STEP_WORK,
     THETA_STEP_WORK,
-    _natural_velocity_ws,
-    _project_theta_ws,
+    WELL_CONDITIONED_WORK,
     _spd_geodesic_step_ws,
     _theta_step_ws,
     _well_conditioned,
-    box_step1,
-    project_diag1,
 )
+from coopmanip_env.compiled.control.natural_gradient import NATURAL_VELOCITY_WORK, THETA_DIM, _natural_velocity_ws
+from coopmanip_env.compiled.control.projection import PROJECT_THETA_WORK, _project_theta_ws, box_step1, project_diag1
 from coopmanip_env.compiled.control.signals import (
+    SIG_XDDOT_CMD,
+    SIG_XDOT,
+    SIG_XDOT_CMD,
     command_signals_tuple,
     copy_observation_rows,
     measured_pose_views,
     unpack_observation,
 )
+from coopmanip_env.compiled.control.team_buffer import affine_offset, affine_size, offset_at
 from coopmanip_env.compiled.dynamics import regressor_into
 from coopmanip_env.compiled.jit import njit
+from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.compiled.linalg import mtv_into
-from coopmanip_env.compiled.views import matrix_view, row_view, vector_view
+from coopmanip_env.compiled.views import block_matrix, block_vector, matrix_view, row_view, vector_view
 from coopmanip_env.observation import OBS_DIM
 
-# ---- layout of an agent's state vector s (13,) -------------------------------------------
-THETA = slice(0, 10)
+# ---- declared layouts of an agent's vectors --------------------------------------------------
+#: The estimates, in the order of the state vector and of the bounds lo, hi, eps.
+_ESTIMATES = (("theta", THETA_DIM), ("r", 3))
 
+#: An agent's state s = [theta^_i (10,), r^_i (3,)] (its share alpha_i theta, its grasp point [m]).
+STATE = Layout("direct agent state", _ESTIMATES)
+STATE_DIM = STATE.size()
 
-R_HAT = slice(10, 13)
+#: The boxes (lo, hi) and boundary layers (eps) of [theta, r] (theta's already scaled by alpha_i).
+BOUNDS = Layout("direct estimate bounds", _ESTIMATES)
+BOUNDS_DIM = BOUNDS.size()
 
+#: An agent's packed gains: alpha_i, k_p, k_s [1/s], gamma, the diagonals of K_D (6,) and
+#: Gamma_r (3,), the dead band on |s|, the projection and adaptation flags (1.0 / 0.0) and the
+#: divergence factor.
+GAINS = Layout("direct gains", [
+    ("alpha", 1), ("k_p", 1), ("k_s", 1), ("gamma", 1), ("k_d", 6), ("gamma_r", 3), ("dead_band", 1),
+    ("projection", 1), ("adapt", 1), ("divergence_factor", 1),
+])
+GAINS_DIM = GAINS.size()
 
-STATE_DIM = 13
+# the blocks the kernels read
+STATE_THETA, STATE_R = STATE["theta"], STATE["r"]
+BOUND_THETA, BOUND_R = BOUNDS["theta"], BOUNDS["r"]
+GAIN_K_D, GAIN_GAMMA_R = GAINS["k_d"], GAINS["gamma_r"]
 
-
-# ---- layout of the packed gains g (GAINS_DIM,) --------------------------------------------
-G_ALPHA, G_KP, G_KS, G_GAMMA = 0, 1, 2, 3
-
-
-G_KD = slice(4, 10)
-
-
-G_GR = slice(10, 13)
-
-
-G_KD0, G_GR0 = G_KD.start, G_GR.start
-
-
-G_DEAD, G_PROJ, G_ADAPT, G_DIVF = 13, 14, 15, 16
-
-
-GAINS_DIM = 17
+# slices and indices for Python code (the shells and the runner)
+THETA, R_HAT = STATE_THETA.slice, STATE_R.slice
+G_ALPHA, G_KP, G_KS, G_GAMMA = (GAINS[k].offset for k in ("alpha", "k_p", "k_s", "gamma"))
+G_KD, G_GR = GAIN_K_D.slice, GAIN_GAMMA_R.slice
+G_DEAD, G_PROJ, G_ADAPT, G_DIVF = (GAINS[k].offset for k in ("dead_band", "projection", "adapt", "divergence_factor"))
 
 
 #: Return codes of :func:`direct_update` (0 = update accepted or adaptation frozen on purpose).
@@ -73,21 +79,41 @@ DIVERGENCE_REASONS = {
 # ---------------------------------------------------------------------------------------------
 # The law of one agent (compiled)
 # ---------------------------------------------------------------------------------------------
-# Scratch sizes (float64 entries) of the allocation-free kernels ``_*_ws(..., work)``; the
-# public kernels allocate one buffer per call, the team step one for the whole team.
-_WRENCH = 84  # F (6), sv (6), Y (60), xdot_r (6), xddot_r (6)
+# Declared scratch of the allocation-free kernels ``_*_ws(..., work)`` (float64 entries; nothing is
+# kept in it between calls); the public kernels allocate one buffer per call, the team step one for
+# the whole team.
+#: :func:`_direct_wrench_ws`: F = Y theta^ - K_D s, the sliding variable s, the regressor Y, and
+#: the reference velocity and acceleration xdot_r, xddot_r.
+WRENCH_SCRATCH = Layout("direct wrench scratch", [
+    ("F", 6), ("s", 6), ("Y", (6, THETA_DIM)), ("xdot_r", 6), ("xddot_r", 6),
+])
+WRENCH_WORK = WRENCH_SCRATCH.size()
 
+#: :func:`_direct_rates_ws`: the wrench's scratch, c = -Y^T s, the natural velocity's scratch.
+RATES_SCRATCH = Layout("direct rates scratch", [
+    ("wrench", WRENCH_WORK), ("c", THETA_DIM), ("natural_velocity", NATURAL_VELOCITY_WORK),
+])
+RATES_WORK = RATES_SCRATCH.size()
 
-_RATES_SCRATCH = _WRENCH + 10  # + c (10), then the natural velocity's scratch
+#: :func:`_direct_update_ws`: the rates' scratch, the rates, the estimates before and after the
+#: step, then the nested kernels' scratch (projection, theta step, geodesic step, J test).
+UPDATE_SCRATCH = Layout("direct update scratch", [
+    ("rates", RATES_WORK), ("theta_dot", THETA_DIM), ("r_dot", 3), ("theta", THETA_DIM), ("r", 3),
+    ("theta_new", THETA_DIM), ("r_new", 3),
+    ("nested", max(PROJECT_THETA_WORK, THETA_STEP_WORK, SPD_GEODESIC_STEP_WORK, WELL_CONDITIONED_WORK)),
+])
+UPDATE_WORK = UPDATE_SCRATCH.size()
 
+#: :func:`_direct_command_ws`: the wrench's scratch.
+COMMAND_SCRATCH = Layout("direct command scratch", [("wrench", WRENCH_WORK)])
+COMMAND_WORK = COMMAND_SCRATCH.size()
 
-_UPD_SCRATCH = _RATES_SCRATCH + NATURAL_VELOCITY_WORK  # theta_dot etc. live below this offset
-
-
-UPDATE_WORK = _UPD_SCRATCH + 10 + 3 + 10 + 10 + 3 + 10 + 3 + max(PROJECT_THETA_WORK, THETA_STEP_WORK, SPD_GEODESIC_STEP_WORK)
-
-
-COMMAND_WORK = _WRENCH
+_WR_F, _WR_S, _WR_Y, _WR_XDOT_R, _WR_XDDOT_R = (WRENCH_SCRATCH[k] for k in ("F", "s", "Y", "xdot_r", "xddot_r"))
+_RT_WRENCH, _RT_C, _RT_NESTED = (RATES_SCRATCH[k] for k in ("wrench", "c", "natural_velocity"))
+_UPD_RATES, _UPD_THETA_DOT, _UPD_R_DOT, _UPD_THETA, _UPD_R, _UPD_THETA_NEW, _UPD_R_NEW, _UPD_NESTED = (
+    UPDATE_SCRATCH[k] for k in ("rates", "theta_dot", "r_dot", "theta", "r", "theta_new", "r_new", "nested"))
+_CMD_WRENCH = COMMAND_SCRATCH["wrench"]
+_SL_F, _SL_S, _SL_Y = _WR_F.slice, _WR_S.slice, _WR_Y.slice
 
 
 #: scratch of :func:`direct_team_step`
@@ -96,31 +122,33 @@ TEAM_WORK = max(UPDATE_WORK, COMMAND_WORK)
 
 @njit
 def _direct_wrench_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, work: np.ndarray) -> None:
-    """F = Y theta^ - K_D s into work[0:6], the sliding variable s into work[6:12], Y (6, 10)
-    into work[12:72] (xdot_r, xddot_r in work[72:84]); no allocation."""
+    """F = Y theta^ - K_D s, the sliding variable s and Y (6, 10) into their blocks of work
+    (:data:`WRENCH_SCRATCH`, with xdot_r and xddot_r); no allocation."""
     R, v, w = measured_pose_views(obs)
     cs = command_signals_tuple(obs, g[G_KP], g[G_KS])  # xdot, xdot_r, xddot_r, p~, sigma~
-    F = vector_view(work, 0, 6)
-    sv = vector_view(work, 6, 6)
-    Y = matrix_view(work, 12, 6, 10)
-    xdot_r = vector_view(work, 72, 6)
-    xddot_r = vector_view(work, 78, 6)
+    theta = block_vector(s, STATE_THETA)
+    k_d = block_vector(g, GAIN_K_D)
+    F = block_vector(work, _WR_F)
+    sv = block_vector(work, _WR_S)
+    Y = block_matrix(work, _WR_Y)
+    xdot_r = block_vector(work, _WR_XDOT_R)
+    xddot_r = block_vector(work, _WR_XDDOT_R)
     for k in range(6):
-        xdot_r[k] = cs[6 + k]
-        xddot_r[k] = cs[12 + k]
-        sv[k] = cs[k] - cs[6 + k]
+        xdot_r[k] = cs[SIG_XDOT_CMD + k]
+        xddot_r[k] = cs[SIG_XDDOT_CMD + k]
+        sv[k] = cs[SIG_XDOT + k] - cs[SIG_XDOT_CMD + k]
     regressor_into(R, v, w, xddot_r, xdot_r, Y)
     for i in range(6):
         acc = 0.0
-        for l in range(10):
-            acc += Y[i, l] * s[l]  # s[0:10] = theta^
-        F[i] = acc - g[G_KD0 + i] * sv[i]
+        for l in range(THETA_DIM):
+            acc += Y[i, l] * theta[l]
+        F[i] = acc - k_d[i] * sv[i]
 
 
 @njit
 def _check_agent(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> None:
     if s.shape[0] != STATE_DIM or obs.shape[0] != OBS_DIM or g.shape[0] != GAINS_DIM:
-        raise ValueError("direct controller: need s (13,), obs (OBS_DIM,) and packed gains (17,)")
+        raise ValueError("direct controller: need s (STATE_DIM,), obs (OBS_DIM,) and packed gains (GAINS_DIM,)")
 
 
 @njit
@@ -130,28 +158,19 @@ def direct_wrench(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> tuple:
     Returns (F (6,) = Y theta^ - K_D s, sliding variable s (6,), Y (6, 10), R (3, 3)).
     """
     _check_agent(s, obs, g)
-    work = np.empty(_WRENCH)
+    work = np.empty(WRENCH_WORK)
     _direct_wrench_ws(s, obs, g, work)
     # R from unpack_observation: measured_pose_views' R must not outlive obs (matrix_view)
-    return work[0:6], work[6:12], work[12:72].reshape((6, 10)), unpack_observation(obs)[1]
+    return work[_SL_F], work[_SL_S], work[_SL_Y].reshape((_WR_Y.rows, _WR_Y.cols)), unpack_observation(obs)[1]
 
 
 @njit
 def _direct_command_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
     """``out (6,) <- direct_command(s, obs, g)`` (no allocation); work: :data:`COMMAND_WORK`."""
-    _direct_wrench_ws(s, obs, g, work)
+    wrench = block_vector(work, _CMD_WRENCH)
+    _direct_wrench_ws(s, obs, g, wrench)
     R = measured_pose_views(obs)[0]
-    F = vector_view(work, 0, 6)
-    # arm = R r^ (in the order of mv)
-    a0 = 0.0 + R[0, 0] * s[10] + R[0, 1] * s[11] + R[0, 2] * s[12]
-    a1 = 0.0 + R[1, 0] * s[10] + R[1, 1] * s[11] + R[1, 2] * s[12]
-    a2 = 0.0 + R[2, 0] * s[10] + R[2, 1] * s[11] + R[2, 2] * s[12]
-    for k in range(6):
-        out[k] = F[k]
-    # torque of H(R, -r) F: t - (R r) x f
-    out[3] -= a1 * F[2] - a2 * F[1]
-    out[4] -= a2 * F[0] - a0 * F[2]
-    out[5] -= a0 * F[1] - a1 * F[0]
+    grasp_map_inverse_mv_into(R, block_vector(s, STATE_R), block_vector(wrench, _WR_F), out)  # H(R, -r^) F
 
 
 @njit
@@ -192,20 +211,22 @@ def _step_ratio(rate: np.ndarray, dt: float, lo: np.ndarray, hi: np.ndarray, f: 
 
 @njit
 def _direct_rates_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, th_dot: np.ndarray, r_dot: np.ndarray, work: np.ndarray) -> float:
-    """:func:`direct_rates` into th_dot (10,), r_dot (3,); returns |s|. Uses work[0:_UPD_SCRATCH]."""
-    _direct_wrench_ws(s, obs, g, work)
+    """:func:`direct_rates` into th_dot (10,), r_dot (3,); returns |s|. work: :data:`RATES_WORK`."""
+    wrench = block_vector(work, _RT_WRENCH)
+    _direct_wrench_ws(s, obs, g, wrench)
     R = measured_pose_views(obs)[0]
-    F = vector_view(work, 0, 6)
-    sv = vector_view(work, 6, 6)
-    Y = matrix_view(work, 12, 6, 10)
-    c = vector_view(work, _WRENCH, 10)
+    F = block_vector(wrench, _WR_F)
+    sv = block_vector(wrench, _WR_S)
+    Y = block_matrix(wrench, _WR_Y)
+    c = block_vector(work, _RT_C)
     mtv_into(Y, sv, c)
-    for k in range(10):
+    for k in range(THETA_DIM):
         c[k] = -c[k]
-    _natural_velocity_ws(vector_view(s, 0, 10), c, g[G_GAMMA], th_dot, vector_view(work, _RATES_SCRATCH, work.shape[0] - _RATES_SCRATCH))
+    _natural_velocity_ws(block_vector(s, STATE_THETA), c, g[G_GAMMA], th_dot, block_vector(work, _RT_NESTED))
     Y_r_T_into(R, F, sv, r_dot)
+    gamma_r = block_vector(g, GAIN_GAMMA_R)
     for k in range(3):
-        r_dot[k] = g[G_GR0 + k] * r_dot[k]
+        r_dot[k] = gamma_r[k] * r_dot[k]
     acc = 0.0
     for k in range(6):
         acc += sv[k] * sv[k]
@@ -217,9 +238,9 @@ def direct_rates(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> tuple:
     """Unprojected adaptation rates at (s, obs): (theta^_dot (10,) = -gamma g^-1 Y^T s,
     r^_dot (3,) = Gamma_r Y_r(R, F)^T s, |s|)."""
     _check_agent(s, obs, g)
-    th_dot = np.empty(10)
-    r_dot = np.empty(3)
-    s_norm = _direct_rates_ws(s, obs, g, th_dot, r_dot, np.empty(_UPD_SCRATCH))
+    th_dot = np.empty(THETA_DIM)
+    r_dot = np.empty(STATE_R.size)
+    s_norm = _direct_rates_ws(s, obs, g, th_dot, r_dot, np.empty(RATES_WORK))
     return th_dot, r_dot, s_norm
 
 
@@ -231,22 +252,22 @@ def _direct_update_ws(
     """:func:`direct_update` without allocation (shapes not checked); work: :data:`UPDATE_WORK`."""
     if g[G_ADAPT] == 0.0:
         return 0
-    o = _UPD_SCRATCH
-    th_dot, r_dot = vector_view(work, o, 10), vector_view(work, o + 10, 3)
-    theta, r = vector_view(work, o + 13, 10), vector_view(work, o + 23, 3)
-    th_new, r_new = vector_view(work, o + 26, 10), vector_view(work, o + 36, 3)
-    scratch = vector_view(work, o + 39, work.shape[0] - (o + 39))
-    s_norm = _direct_rates_ws(s, obs_prev, g, th_dot, r_dot, work)
+    th_dot, r_dot = block_vector(work, _UPD_THETA_DOT), block_vector(work, _UPD_R_DOT)
+    theta, r = block_vector(work, _UPD_THETA), block_vector(work, _UPD_R)
+    th_new, r_new = block_vector(work, _UPD_THETA_NEW), block_vector(work, _UPD_R_NEW)
+    scratch = block_vector(work, _UPD_NESTED)
+    s_norm = _direct_rates_ws(s, obs_prev, g, th_dot, r_dot, block_vector(work, _UPD_RATES))
     if s_norm < g[G_DEAD]:
         return 0
     if not (_all_finite(th_dot) and _all_finite(r_dot)):
         return 1
-    for k in range(10):
-        theta[k] = s[k]
+    s_theta, s_r = block_vector(s, STATE_THETA), block_vector(s, STATE_R)
+    for k in range(THETA_DIM):
+        theta[k] = s_theta[k]
     for k in range(3):
-        r[k] = s[10 + k]
-    tlo, thi, teps = vector_view(lo, 0, 10), vector_view(hi, 0, 10), vector_view(eps, 0, 10)
-    rlo, rhi, reps = vector_view(lo, 10, 3), vector_view(hi, 10, 3), vector_view(eps, 10, 3)
+        r[k] = s_r[k]
+    tlo, thi, teps = block_vector(lo, BOUND_THETA), block_vector(hi, BOUND_THETA), block_vector(eps, BOUND_THETA)
+    rlo, rhi, reps = block_vector(lo, BOUND_R), block_vector(hi, BOUND_R), block_vector(eps, BOUND_R)
     f = g[G_DIVF]
     if g[G_PROJ] != 0.0:
         # the box bounds the estimate whatever the rate; only shorten absurd rates (a step of more
@@ -254,7 +275,7 @@ def _direct_update_ws(
         # Positive scaling commutes with the projection, and it is inactive for any sane rate.
         scale = _step_ratio(th_dot, dt, tlo, thi, f)
         if scale > 1.0:
-            for k in range(10):
+            for k in range(THETA_DIM):
                 th_dot[k] = th_dot[k] / scale
         _project_theta_ws(theta, th_dot, tlo, thi, teps, th_dot, scratch)
         _theta_step_ws(theta, th_dot, dt, tlo, thi, teps, th_new, scratch)
@@ -265,22 +286,22 @@ def _direct_update_ws(
         # (refused before any linear algebra, which it could overflow)
         if _step_ratio(th_dot, dt, tlo, thi, f) > 1.0 or _step_ratio(r_dot, dt, rlo, rhi, f) > 1.0:
             return 1
-        if not _well_conditioned(theta, MIN_REL_EIG):
+        if not _well_conditioned(theta, MIN_REL_EIG, scratch):
             return 2
         _spd_geodesic_step_ws(theta, th_dot, dt, th_new, scratch)
         for k in range(3):
             r_new[k] = r[k] + dt * r_dot[k]
     # theta_step only accepts well-conditioned candidates; the unprojected step must be checked
-    if not _all_finite(th_new) or (g[G_PROJ] == 0.0 and not _well_conditioned(th_new, MIN_REL_EIG)):
+    if not _all_finite(th_new) or (g[G_PROJ] == 0.0 and not _well_conditioned(th_new, MIN_REL_EIG, scratch)):
         return 3
     if not _within(th_new, tlo, thi, f):
         return 4
     if not (_all_finite(r_new) and _within(r_new, rlo, rhi, f)):
         return 5
-    for k in range(10):
-        s[k] = th_new[k]
+    for k in range(THETA_DIM):
+        s_theta[k] = th_new[k]
     for k in range(3):
-        s[10 + k] = r_new[k]
+        s_r[k] = r_new[k]
     return 0
 
 
@@ -291,15 +312,15 @@ def direct_update(
     """Advance agent state s (13,) = [theta^_i, r^_i] in place over one control period dt [s].
 
     obs_prev (OBS_DIM,): the agent's observation at t_{k-1} (the one its previous command was
-    computed from); g: packed gains; lo, hi, eps (13,): boxes of [theta, r] (theta's already
-    scaled by alpha_i). Forward Euler over the period; geodesic step for theta^.
+    computed from); g: packed gains; lo, hi, eps (BOUNDS_DIM,): boxes of [theta, r] (theta's
+    already scaled by alpha_i). Forward Euler over the period; geodesic step for theta^.
 
     Returns 0 if the update was accepted (or adaptation is off / inside the dead band), else a
     code of :data:`DIVERGENCE_REASONS`; s is then left unchanged.
     """
     _check_agent(s, obs_prev, g)
-    if lo.shape[0] != STATE_DIM or hi.shape[0] != STATE_DIM or eps.shape[0] != STATE_DIM:
-        raise ValueError("direct_update: lo, hi, eps must have shape (13,) ([theta, r])")
+    if lo.shape[0] != BOUNDS_DIM or hi.shape[0] != BOUNDS_DIM or eps.shape[0] != BOUNDS_DIM:
+        raise ValueError("direct_update: lo, hi, eps must have shape (BOUNDS_DIM,) ([theta, r])")
     return _direct_update_ws(s, obs_prev, g, lo, hi, eps, dt, np.empty(UPDATE_WORK))
 
 
@@ -322,8 +343,8 @@ def direct_team_step(
     n = S.shape[0]
     if (S.shape[1] != STATE_DIM or obs.shape[0] != n or obs.shape[1] != OBS_DIM or obs_prev.shape[0] != n
             or obs_prev.shape[1] != OBS_DIM or G.shape[0] != n or G.shape[1] != GAINS_DIM or LO.shape[0] != n
-            or LO.shape[1] != STATE_DIM or HI.shape[0] != n or HI.shape[1] != STATE_DIM or EPS.shape[0] != n
-            or EPS.shape[1] != STATE_DIM or frozen.shape[0] != n or u_cmd.shape[0] != n or work.shape[0] < TEAM_WORK):
+            or LO.shape[1] != BOUNDS_DIM or HI.shape[0] != n or HI.shape[1] != BOUNDS_DIM or EPS.shape[0] != n
+            or EPS.shape[1] != BOUNDS_DIM or frozen.shape[0] != n or u_cmd.shape[0] != n or work.shape[0] < TEAM_WORK):
         raise ValueError("direct_team_step: inconsistent shapes")
     new = 0
     for i in range(n):
@@ -339,20 +360,31 @@ def direct_team_step(
     return new
 
 
+def policy_buffer_layout(n: int) -> Layout:
+    """The one buffer of :func:`direct_policy_step` for a team of n agents: the ``started`` flag
+    (0 or 1), the period dt [s], then every float array of :func:`direct_team_step` (a per-agent
+    array as one (n, width) block, so that the team step gets C-contiguous rows)."""
+    return Layout(f"direct policy buffer ({n} agents)", [
+        ("started", 1), ("dt", 1), ("S", (n, STATE_DIM)), ("obs", (n, OBS_DIM)), ("obs_prev", (n, OBS_DIM)),
+        ("gains", (n, GAINS_DIM)), ("lo", (n, BOUNDS_DIM)), ("hi", (n, BOUNDS_DIM)), ("eps", (n, BOUNDS_DIM)),
+        ("work", TEAM_WORK),
+    ])
+
+
+# (base, per agent) of each block's offset: offset = base + n * per_agent (team_buffer)
+_P_STARTED, _P_DT = policy_buffer_layout(0)["started"].offset, policy_buffer_layout(0)["dt"].offset
+_AT_S, _AT_OBS, _AT_OBS_PREV, _AT_GAINS, _AT_LO, _AT_HI, _AT_EPS, _AT_WORK = (
+    affine_offset(policy_buffer_layout, b) for b in ("S", "obs", "obs_prev", "gains", "lo", "hi", "eps", "work"))
+_AT_SIZE = affine_size(policy_buffer_layout)
+
+
 @njit
 def policy_layout(n: int) -> tuple:
     """Offsets (float64 entries) of the arrays in the buffer of :func:`direct_policy_step` for n
-    agents: (S, obs, obs_prev, G, LO, HI, EPS, work, size). Entry 0 is the ``started`` flag
-    (0 or 1), entry 1 the period dt [s]."""
-    o_s = 2
-    o_obs = o_s + n * STATE_DIM
-    o_prev = o_obs + n * OBS_DIM
-    o_g = o_prev + n * OBS_DIM
-    o_lo = o_g + n * GAINS_DIM
-    o_hi = o_lo + n * STATE_DIM
-    o_eps = o_hi + n * STATE_DIM
-    o_work = o_eps + n * STATE_DIM
-    return o_s, o_obs, o_prev, o_g, o_lo, o_hi, o_eps, o_work, o_work + TEAM_WORK
+    agents (:func:`policy_buffer_layout`): (S, obs, obs_prev, G, LO, HI, EPS, work, size)."""
+    return (offset_at(n, _AT_S), offset_at(n, _AT_OBS), offset_at(n, _AT_OBS_PREV), offset_at(n, _AT_GAINS),
+            offset_at(n, _AT_LO), offset_at(n, _AT_HI), offset_at(n, _AT_EPS), offset_at(n, _AT_WORK),
+            offset_at(n, _AT_SIZE))
 
 
 @njit
@@ -364,16 +396,16 @@ def direct_policy_step(buf: np.ndarray, frozen: np.ndarray, rows: tuple, u_cmd: 
     thirteen plus a numpy copy of every row. Returns the team step's count of newly frozen
     agents, or -(i + 1) if row i has the wrong shape (nothing done)."""
     n = u_cmd.shape[0]
-    o_s, o_obs, o_prev, o_g, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
+    o_s, o_obs, o_prev, o_gains, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
     if buf.shape[0] != size or u_cmd.shape[1] != 6:
         raise ValueError("direct_policy_step: buffer or u_cmd of the wrong size")
     obs = matrix_view(buf, o_obs, n, OBS_DIM)
     bad = copy_observation_rows(rows, obs)
     if bad != 0:
         return -bad
-    new = direct_team_step(matrix_view(buf, o_s, n, STATE_DIM), obs, matrix_view(buf, o_prev, n, OBS_DIM), buf[0] != 0.0, 0,
-                           matrix_view(buf, o_g, n, GAINS_DIM), matrix_view(buf, o_lo, n, STATE_DIM),
-                           matrix_view(buf, o_hi, n, STATE_DIM), matrix_view(buf, o_eps, n, STATE_DIM), buf[1], frozen, u_cmd,
-                           vector_view(buf, o_work, TEAM_WORK))
-    buf[0] = 1.0
+    new = direct_team_step(matrix_view(buf, o_s, n, STATE_DIM), obs, matrix_view(buf, o_prev, n, OBS_DIM),
+                           buf[_P_STARTED] != 0.0, 0, matrix_view(buf, o_gains, n, GAINS_DIM),
+                           matrix_view(buf, o_lo, n, BOUNDS_DIM), matrix_view(buf, o_hi, n, BOUNDS_DIM),
+                           matrix_view(buf, o_eps, n, BOUNDS_DIM), buf[_P_DT], frozen, u_cmd, vector_view(buf, o_work, TEAM_WORK))
+    buf[_P_STARTED] = 1.0
     return new

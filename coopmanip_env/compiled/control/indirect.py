@@ -10,17 +10,15 @@ from coopmanip_env.compiled.actuation import (
     Hbar_solve_into,
     Y_rho_T_into,
 )
-from coopmanip_env.compiled.control.adaptation import (
-    NATURAL_VELOCITY_WORK,
-    PROJECT_THETA_WORK,
-    THETA_STEP_WORK,
-    _natural_velocity_ws,
-    _project_theta_ws,
-    _theta_step_ws,
-    box_step1,
-    project_diag1,
-)
+from coopmanip_env.compiled.control.geodesic import THETA_STEP_WORK, _theta_step_ws
+from coopmanip_env.compiled.control.natural_gradient import NATURAL_VELOCITY_WORK, THETA_DIM, _natural_velocity_ws
+from coopmanip_env.compiled.control.projection import PROJECT_THETA_WORK, _project_theta_ws, box_step1, project_diag1
+from coopmanip_env.compiled.control.team_buffer import affine_offset, affine_size, offset_at
 from coopmanip_env.compiled.control.signals import (
+    COMMAND_SIGNALS,
+    SIG_XDDOT_CMD,
+    SIG_XDOT,
+    SIG_XDOT_CMD,
     command_signals_tuple,
     copy_observation_rows,
     measured_pose_views,
@@ -34,50 +32,44 @@ from coopmanip_env.compiled.dynamics import (
     regressor_into,
 )
 from coopmanip_env.compiled.jit import njit
+from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.compiled.linalg import gauss_solve_into, mtv_into, mv, solve_small
-from coopmanip_env.compiled.views import matrix_view, row_view, vector_view
+from coopmanip_env.compiled.views import block_matrix, block_vector, matrix_view, row_view, vector_view
 from coopmanip_env.observation import OBS, OBS_DIM
 
-# ---- layout of an agent's state vector s (31,) -------------------------------------------
-XI = slice(0, 6)
+# ---- declared layouts of an agent's vectors --------------------------------------------------
+#: The estimates, in the order of the state vector and of the bounds lo, hi, eps.
+_ESTIMATES = (("theta", THETA_DIM), ("lambda", 6), ("rho", 9))
 
+#: An agent's state s: the observer state xi (6,), then the estimates theta^ (10,),
+#: lambda^ (6,) (efficiencies) and rho^ (9,) (efficiencies times grasp offset).
+STATE = Layout("indirect agent state", [("xi", 6), *_ESTIMATES])
+STATE_DIM = STATE.size()
 
-THETA = slice(6, 16)
+#: The boxes (lo, hi) and boundary layers (eps) of the estimates [theta, lambda, rho].
+BOUNDS = Layout("indirect estimate bounds", _ESTIMATES)
+BOUNDS_DIM = BOUNDS.size()
 
+#: An agent's packed gains: the weight alpha_i, k_p, k_s [1/s], gamma (scalars), the diagonals
+#: of K_obs (6,), N_i (6,), T_i (6,) and Upsilon_i (9,).
+GAINS = Layout("indirect gains", [
+    ("alpha", 1), ("k_p", 1), ("k_s", 1), ("gamma", 1), ("k_obs", 6), ("n_gain", 6), ("t_gain", 6), ("upsilon", 9),
+])
+GAINS_DIM = GAINS.size()
 
-LAM = slice(16, 22)
+# the blocks the kernels read
+STATE_XI, STATE_THETA, STATE_LAMBDA, STATE_RHO = (STATE[k] for k in ("xi", "theta", "lambda", "rho"))
+BOUND_THETA, BOUND_LAMBDA, BOUND_RHO = (BOUNDS[k] for k in ("theta", "lambda", "rho"))
+GAIN_K_OBS, GAIN_N, GAIN_T, GAIN_UPSILON = (GAINS[k] for k in ("k_obs", "n_gain", "t_gain", "upsilon"))
 
+# slices and indices for Python code (the shells and the runner)
+XI, THETA, LAM, RHO = STATE_XI.slice, STATE_THETA.slice, STATE_LAMBDA.slice, STATE_RHO.slice
+#: the adapted part [theta, lambda, rho] of s, which the bounds describe
+EST = slice(STATE_THETA.offset, STATE_RHO.stop)
+G_ALPHA, G_KP, G_KS, G_GAMMA = (GAINS[k].offset for k in ("alpha", "k_p", "k_s", "gamma"))
+G_KOBS, G_N, G_T, G_UPS = GAIN_K_OBS.slice, GAIN_N.slice, GAIN_T.slice, GAIN_UPSILON.slice
 
-RHO = slice(22, 31)
-
-
-STATE_DIM = 31
-
-
-#: the adapted part s[6:31] = [theta, lambda, rho], which the bounds describe
-EST = slice(6, 31)
-
-
-# ---- layout of the packed gains g (G,) ------------------------------------------------------
-G_ALPHA, G_KP, G_KS, G_GAMMA = 0, 1, 2, 3
-
-
-G_KOBS = slice(4, 10)
-
-
-G_N = slice(10, 16)
-
-
-G_T = slice(16, 22)
-
-
-G_UPS = slice(22, 31)
-
-
-G_KOBS0, G_N0, G_T0, G_UPS0 = G_KOBS.start, G_N.start, G_T.start, G_UPS.start
-
-
-GAINS_DIM = 31
+assert EST.stop - EST.start == BOUNDS_DIM and all(STATE[k].size == BOUNDS[k].size for k in BOUNDS.names)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -99,25 +91,45 @@ def observer_rate(s: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray, xd
 MAX_EXPLICIT_OBSERVER_STEP = 1.0
 
 
-# Scratch sizes (float64 entries) of the allocation-free kernels ``_*_ws(..., work)``. The public
-# kernels allocate one such buffer per call; the team step passes one buffer for every agent.
-OBSERVER_WORK = 36 + 42 + 6 + 36
+# Declared scratch of the allocation-free kernels ``_*_ws(..., work)`` (float64 entries; nothing is
+# kept in it between calls). The public kernels allocate one such buffer per call; the team step
+# passes one buffer for every agent.
+#: :func:`_observer_step_rate_ws`: C, the block system [C + K_obs | rhs], rhs, and the implicit
+#: step's matrix M + dt (C + K_obs) and right-hand side X.
+OBSERVER_SCRATCH = Layout("indirect observer scratch", [
+    ("C", (6, 6)), ("system", (6, 7)), ("rhs", 6), ("implicit_matrix", (6, 6)), ("implicit_rhs", (6, 1)),
+])
+OBSERVER_WORK = OBSERVER_SCRATCH.size()
 
+#: :func:`_indirect_update_ws`: the measured xdot, xi before the step, its rate, xi~, the raw
+#: gradient b = Y^T xi~, its natural velocity and projection, the regressor Y, Y_rho^T xi~, then
+#: the nested kernels' scratch (observer, natural velocity, projection, theta step: one at a time).
+UPDATE_SCRATCH = Layout("indirect update scratch", [
+    ("xdot", 6), ("xi", 6), ("xi_dot", 6), ("xi_err", 6), ("b", THETA_DIM), ("natural", THETA_DIM),
+    ("theta_dot", THETA_DIM), ("Y", (6, THETA_DIM)), ("Y_rho_T_xi_err", 9),
+    ("nested", max(OBSERVER_WORK, NATURAL_VELOCITY_WORK, PROJECT_THETA_WORK, THETA_STEP_WORK)),
+])
+UPDATE_WORK = UPDATE_SCRATCH.size()
 
-_UPD_SCRATCH = 123  # offset of the nested kernels' scratch in _indirect_update_ws's work
-
-
-UPDATE_WORK = _UPD_SCRATCH + max(OBSERVER_WORK, NATURAL_VELOCITY_WORK, PROJECT_THETA_WORK, THETA_STEP_WORK)
-
-
-COMMAND_WORK = 36 + 36 + 6 + 6 + 18
-
+#: :func:`_indirect_command_ws`: M, C, the acceleration term a, the wrench y at P, and the
+#: command signals xdot, xdot_cmd, xddot_cmd (the leading part of COMMAND_SIGNALS).
+COMMAND_SCRATCH = Layout("indirect command scratch", [
+    ("M", (6, 6)), ("C", (6, 6)), ("a", 6), ("y", 6), ("signals", COMMAND_SIGNALS["xddot_cmd"].stop),
+])
+COMMAND_WORK = COMMAND_SCRATCH.size()
 
 #: scratch of :func:`indirect_team_step`
 TEAM_WORK = max(UPDATE_WORK, COMMAND_WORK)
 
+_OBS_C, _OBS_SYSTEM, _OBS_RHS, _OBS_IMPLICIT_M, _OBS_IMPLICIT_RHS = (
+    OBSERVER_SCRATCH[k] for k in ("C", "system", "rhs", "implicit_matrix", "implicit_rhs"))
+_UPD_XDOT, _UPD_XI, _UPD_XI_DOT, _UPD_XI_ERR, _UPD_B, _UPD_NATURAL, _UPD_THETA_DOT, _UPD_Y, _UPD_YR, _UPD_NESTED = (
+    UPDATE_SCRATCH[k] for k in ("xdot", "xi", "xi_dot", "xi_err", "b", "natural", "theta_dot", "Y", "Y_rho_T_xi_err", "nested"))
+_CMD_M, _CMD_C, _CMD_A, _CMD_Y, _CMD_SIGNALS = (COMMAND_SCRATCH[k] for k in ("M", "C", "a", "y", "signals"))
+
 
 _U = OBS.slices["u"].start
+_U_DIM = OBS.slices["u"].stop - _U
 
 
 @njit
@@ -126,22 +138,24 @@ def _observer_step_rate_ws(
     out: np.ndarray, work: np.ndarray,
 ) -> None:
     """``out (6,) <- observer_step_rate(...)`` (no allocation); work: :data:`OBSERVER_WORK`."""
-    theta = vector_view(s, 6, 10)
-    C = matrix_view(work, 0, 6, 6)
-    B = matrix_view(work, 36, 6, 7)  # [C + K_obs | rhs], overwritten by M^-1 [C + K_obs | rhs]
-    rhs = vector_view(work, 78, 6)
+    xi = block_vector(s, STATE_XI)
+    theta = block_vector(s, STATE_THETA)
+    k_obs = block_vector(g, GAIN_K_OBS)
+    C = block_matrix(work, _OBS_C)
+    B = block_matrix(work, _OBS_SYSTEM)  # [C + K_obs | rhs], overwritten by M^-1 [C + K_obs | rhs]
+    rhs = block_vector(work, _OBS_RHS)
     coriolis_matrix_into(R, v, w, theta, C)
     # rhs = Hbar u - C xi - K_obs (xi - alpha xdot), in the operation order of the array form
-    Hbar_mv_into(R, vector_view(s, 16, 6), vector_view(s, 22, 9), u, rhs)
+    Hbar_mv_into(R, block_vector(s, STATE_LAMBDA), block_vector(s, STATE_RHO), u, rhs)
     alpha = g[G_ALPHA]
     for i in range(6):
         cx = 0.0
         for l in range(6):
-            cx += C[i, l] * s[l]  # s[0:6] = xi
-        rhs[i] = (rhs[i] - cx) - g[G_KOBS0 + i] * (s[i] - alpha * xdot[i])
+            cx += C[i, l] * xi[l]
+        rhs[i] = (rhs[i] - cx) - k_obs[i] * (xi[i] - alpha * xdot[i])
     for i in range(6):
         for j in range(6):
-            B[i, j] = C[i, j] + g[G_KOBS0 + j] if i == j else C[i, j]
+            B[i, j] = C[i, j] + k_obs[j] if i == j else C[i, j]
         B[i, 6] = rhs[i]
     # one block solve with M (no 6x6 factorisation) serves the stiffness test
     # Z = M^-1 (C + K_obs) (six columns) and the explicit rate M^-1 rhs (the seventh)
@@ -158,12 +172,12 @@ def _observer_step_rate_ws(
             out[i] = B[i, 6]
         return
     # stiff (rare): linearly implicit Euler, (M + dt (C + K_obs)) rate = rhs, by elimination
-    M = matrix_view(work, 84, 6, 6)
-    X = matrix_view(work, 36, 6, 1)
+    M = block_matrix(work, _OBS_IMPLICIT_M)
+    X = block_matrix(work, _OBS_IMPLICIT_RHS)
     mass_matrix_into(R, theta, M)
     for i in range(6):
         for j in range(6):
-            M[i, j] = M[i, j] + dt * (C[i, j] + g[G_KOBS0 + j] if i == j else C[i, j])
+            M[i, j] = M[i, j] + dt * (C[i, j] + k_obs[j] if i == j else C[i, j])
         X[i, 0] = rhs[i]
     if not gauss_solve_into(M, X):
         raise np.linalg.LinAlgError("Matrix is singular.")
@@ -190,13 +204,13 @@ def observer_step_rate(
 @njit
 def _check_agent(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> None:
     if s.shape[0] != STATE_DIM or obs.shape[0] != OBS_DIM or g.shape[0] != GAINS_DIM:
-        raise ValueError("indirect controller: need s (31,), obs (OBS_DIM,) and packed gains (31,)")
+        raise ValueError("indirect controller: need s (STATE_DIM,), obs (OBS_DIM,) and packed gains (GAINS_DIM,)")
 
 
 @njit
 def _check_bounds(lo: np.ndarray, hi: np.ndarray, eps: np.ndarray) -> None:
-    if lo.shape[0] != 25 or hi.shape[0] != 25 or eps.shape[0] != 25:
-        raise ValueError("indirect_update: lo, hi, eps must have shape (25,) ([theta, lambda, rho])")
+    if lo.shape[0] != BOUNDS_DIM or hi.shape[0] != BOUNDS_DIM or eps.shape[0] != BOUNDS_DIM:
+        raise ValueError("indirect_update: lo, hi, eps must have shape (BOUNDS_DIM,) ([theta, lambda, rho])")
 
 
 @njit
@@ -206,21 +220,22 @@ def _indirect_update_ws(
 ) -> None:
     """:func:`indirect_update` without allocation; work: :data:`UPDATE_WORK` (shapes not checked)."""
     R, v, w = measured_pose_views(obs_prev)
-    xdot = vector_view(work, 0, 6)
-    xi = vector_view(work, 6, 6)
-    xi_dot = vector_view(work, 12, 6)
-    xi_err = vector_view(work, 18, 6)
-    b = vector_view(work, 24, 10)
-    nat = vector_view(work, 34, 10)
-    th_dot = vector_view(work, 44, 10)
-    Y = matrix_view(work, 54, 6, 10)
-    yr = vector_view(work, 114, 9)
-    scratch = vector_view(work, _UPD_SCRATCH, work.shape[0] - _UPD_SCRATCH)
+    xdot = block_vector(work, _UPD_XDOT)
+    xi = block_vector(work, _UPD_XI)
+    xi_dot = block_vector(work, _UPD_XI_DOT)
+    xi_err = block_vector(work, _UPD_XI_ERR)
+    b = block_vector(work, _UPD_B)
+    nat = block_vector(work, _UPD_NATURAL)
+    th_dot = block_vector(work, _UPD_THETA_DOT)
+    Y = block_matrix(work, _UPD_Y)
+    yr = block_vector(work, _UPD_YR)
+    scratch = block_vector(work, _UPD_NESTED)
+    s_xi = block_vector(s, STATE_XI)
     for k in range(3):
         xdot[k] = v[k]
         xdot[3 + k] = w[k]
     for k in range(6):
-        xi[k] = s[k]
+        xi[k] = s_xi[k]
     _observer_step_rate_ws(s, R, v, w, xdot, u, g, dt, xi_dot, scratch)
     for k in range(6):
         xi_err[k] = xi_sum_prev[k] - xdot[k]
@@ -228,23 +243,25 @@ def _indirect_update_ws(
     # step writes s[THETA] in place (theta_step reads theta only before its first write)
     regressor_into(R, v, w, xi_dot, xi, Y)
     mtv_into(Y, xi_err, b)
-    theta = vector_view(s, 6, 10)
-    tlo, thi, teps = vector_view(lo, 0, 10), vector_view(hi, 0, 10), vector_view(eps, 0, 10)
+    theta = block_vector(s, STATE_THETA)
+    tlo, thi, teps = block_vector(lo, BOUND_THETA), block_vector(hi, BOUND_THETA), block_vector(eps, BOUND_THETA)
     _natural_velocity_ws(theta, b, g[G_GAMMA], nat, scratch)
     _project_theta_ws(theta, nat, tlo, thi, teps, th_dot, scratch)
     _theta_step_ws(theta, th_dot, dt, tlo, thi, teps, theta, scratch)
     # efficiencies and grasp offsets: projected rate and clipped Euler step, coordinate by coordinate
+    lam, t_gain = block_vector(s, STATE_LAMBDA), block_vector(g, GAIN_T)
+    llo, lhi, leps = block_vector(lo, BOUND_LAMBDA), block_vector(hi, BOUND_LAMBDA), block_vector(eps, BOUND_LAMBDA)
     for k in range(6):
-        j = 16 + k
-        rate = project_diag1(s[j], (-g[G_T0 + k] * u[k]) * xi_err[k], lo[10 + k], hi[10 + k], eps[10 + k])
-        s[j] = box_step1(s[j], rate, dt, lo[10 + k], hi[10 + k], eps[10 + k])
+        rate = project_diag1(lam[k], (-t_gain[k] * u[k]) * xi_err[k], llo[k], lhi[k], leps[k])
+        lam[k] = box_step1(lam[k], rate, dt, llo[k], lhi[k], leps[k])
     Y_rho_T_into(R, u, xi_err, yr)
+    rho, upsilon = block_vector(s, STATE_RHO), block_vector(g, GAIN_UPSILON)
+    rlo, rhi, reps = block_vector(lo, BOUND_RHO), block_vector(hi, BOUND_RHO), block_vector(eps, BOUND_RHO)
     for k in range(9):
-        j = 22 + k
-        rate = project_diag1(s[j], -g[G_UPS0 + k] * yr[k], lo[16 + k], hi[16 + k], eps[16 + k])
-        s[j] = box_step1(s[j], rate, dt, lo[16 + k], hi[16 + k], eps[16 + k])
+        rate = project_diag1(rho[k], -upsilon[k] * yr[k], rlo[k], rhi[k], reps[k])
+        rho[k] = box_step1(rho[k], rate, dt, rlo[k], rhi[k], reps[k])
     for k in range(6):
-        s[k] = xi[k] + dt * xi_dot[k]
+        s_xi[k] = xi[k] + dt * xi_dot[k]
 
 
 @njit
@@ -270,29 +287,31 @@ def _indirect_command_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, out: np.
     """``out (6,) <- indirect_command(s, obs, g)`` (no allocation); work: :data:`COMMAND_WORK`."""
     R, v, w = measured_pose_views(obs)
     cs = command_signals_tuple(obs, g[G_KP], g[G_KS])  # xdot, xdot_cmd, xddot_cmd, p~, sigma~
-    theta = vector_view(s, 6, 10)
-    M = matrix_view(work, 0, 6, 6)
-    C = matrix_view(work, 36, 6, 6)
-    a = vector_view(work, 72, 6)
-    y = vector_view(work, 78, 6)
-    sig = vector_view(work, 84, 18)
-    for k in range(18):
+    xi = block_vector(s, STATE_XI)
+    theta = block_vector(s, STATE_THETA)
+    k_obs, n_gain = block_vector(g, GAIN_K_OBS), block_vector(g, GAIN_N)
+    M = block_matrix(work, _CMD_M)
+    C = block_matrix(work, _CMD_C)
+    a = block_vector(work, _CMD_A)
+    y = block_vector(work, _CMD_Y)
+    sig = block_vector(work, _CMD_SIGNALS)
+    for k in range(_CMD_SIGNALS.size):
         sig[k] = cs[k]
     mass_matrix_into(R, theta, M)
     coriolis_matrix_into(R, v, w, theta, C)
     alpha = g[G_ALPHA]
     # y = C xi + K_obs (xi - alpha xdot) + M (alpha xddot_cmd - N z), z = xi - alpha xdot_cmd
     for j in range(6):
-        z = s[j] - alpha * sig[6 + j]
-        a[j] = alpha * sig[12 + j] - g[G_N0 + j] * z
+        z = xi[j] - alpha * sig[SIG_XDOT_CMD + j]
+        a[j] = alpha * sig[SIG_XDDOT_CMD + j] - n_gain[j] * z
     for i in range(6):
         cx = 0.0
         ma = 0.0
         for l in range(6):
-            cx += C[i, l] * s[l]
+            cx += C[i, l] * xi[l]
             ma += M[i, l] * a[l]
-        y[i] = (cx + g[G_KOBS0 + i] * (s[i] - alpha * sig[i])) + ma
-    Hbar_solve_into(R, vector_view(s, 16, 6), vector_view(s, 22, 9), y, out)
+        y[i] = (cx + k_obs[i] * (xi[i] - alpha * sig[SIG_XDOT + i])) + ma
+    Hbar_solve_into(R, block_vector(s, STATE_LAMBDA), block_vector(s, STATE_RHO), y, out)
 
 
 @njit
@@ -317,29 +336,30 @@ def indirect_team_step(
     S (N, 31): every agent's state, advanced in place; obs (N, OBS_DIM): the observations at
     t_k; obs_prev (N, OBS_DIM): those at t_{k-1} (read if ``started``, then overwritten by obs);
     xi_sum (6,): the broadcast of t_{k-1} in, that of t_k out; messages (N, 6), broadcast (6,):
-    out, the leader's record (each ``xi_i`` sent, and their sum); G (N, 31), LO, HI, EPS (N, 25):
+    out, the leader's record (each ``xi_i`` sent, and their sum); G (N, GAINS_DIM), LO, HI, EPS (N, BOUNDS_DIM):
     gains and bounds; u_cmd (N, 6): out, the commanded wrenches; work: :data:`TEAM_WORK`
     scratch. ``started`` False (the first step after reset): no update, commands only.
     """
     n = S.shape[0]
     if (S.shape[1] != STATE_DIM or obs.shape[0] != n or obs.shape[1] != OBS_DIM or obs_prev.shape[0] != n
             or obs_prev.shape[1] != OBS_DIM or G.shape[0] != n or G.shape[1] != GAINS_DIM or LO.shape[0] != n
-            or LO.shape[1] != 25 or HI.shape[0] != n or HI.shape[1] != 25 or EPS.shape[0] != n or EPS.shape[1] != 25
+            or LO.shape[1] != BOUNDS_DIM or HI.shape[0] != n or HI.shape[1] != BOUNDS_DIM or EPS.shape[0] != n
+            or EPS.shape[1] != BOUNDS_DIM
             or messages.shape[0] != n or u_cmd.shape[0] != n or xi_sum.shape[0] != 6 or work.shape[0] < TEAM_WORK):
         raise ValueError("indirect_team_step: inconsistent shapes")
     if started:
         for i in range(n):
-            _indirect_update_ws(row_view(S, i), row_view(obs_prev, i), vector_view(row_view(obs, i), _U, 6), xi_sum, row_view(G, i),
+            _indirect_update_ws(row_view(S, i), row_view(obs_prev, i), vector_view(row_view(obs, i), _U, _U_DIM), xi_sum, row_view(G, i),
                                 row_view(LO, i), row_view(HI, i), row_view(EPS, i), dt, work)
         # the leader: xi = sum_i xi_i, summed in agent order (as np.sum over the messages)
         for k in range(6):
             xi_sum[k] = 0.0
         for i in range(n):
             for k in range(6):
-                xi_sum[k] += S[i, k]
+                xi_sum[k] += S[i, STATE_XI.offset + k]
     for i in range(n):
         for k in range(6):
-            messages[i, k] = S[i, k]
+            messages[i, k] = S[i, STATE_XI.offset + k]
     for k in range(6):
         broadcast[k] = xi_sum[k]
     for i in range(n):
@@ -347,23 +367,34 @@ def indirect_team_step(
     obs_prev[:, :] = obs
 
 
+def policy_buffer_layout(n: int) -> Layout:
+    """The one buffer of :func:`indirect_policy_step` for a team of n agents: the ``started`` flag
+    (0 or 1), the period dt [s], then every array of :func:`indirect_team_step` (a per-agent
+    array as one (n, width) block, so that the team step gets C-contiguous rows)."""
+    return Layout(f"indirect policy buffer ({n} agents)", [
+        ("started", 1), ("dt", 1), ("S", (n, STATE_DIM)), ("obs", (n, OBS_DIM)), ("obs_prev", (n, OBS_DIM)),
+        ("xi_sum", STATE_XI.size), ("messages", (n, STATE_XI.size)), ("broadcast", STATE_XI.size),
+        ("gains", (n, GAINS_DIM)), ("lo", (n, BOUNDS_DIM)), ("hi", (n, BOUNDS_DIM)), ("eps", (n, BOUNDS_DIM)),
+        ("work", TEAM_WORK),
+    ])
+
+
+# (base, per agent) of each block's offset: offset = base + n * per_agent (team_buffer)
+_P_STARTED, _P_DT = policy_buffer_layout(0)["started"].offset, policy_buffer_layout(0)["dt"].offset
+(_AT_S, _AT_OBS, _AT_OBS_PREV, _AT_XI_SUM, _AT_MESSAGES, _AT_BROADCAST, _AT_GAINS, _AT_LO, _AT_HI, _AT_EPS,
+ _AT_WORK) = (affine_offset(policy_buffer_layout, b) for b in (
+    "S", "obs", "obs_prev", "xi_sum", "messages", "broadcast", "gains", "lo", "hi", "eps", "work"))
+_AT_SIZE = affine_size(policy_buffer_layout)
+
+
 @njit
 def policy_layout(n: int) -> tuple:
     """Offsets (float64 entries) of the arrays in the buffer of :func:`indirect_policy_step` for
-    n agents: (S, obs, obs_prev, xi_sum, messages, broadcast, G, LO, HI, EPS, work, size).
-    Entry 0 is the ``started`` flag (0 or 1), entry 1 the period dt [s]."""
-    o_s = 2
-    o_obs = o_s + n * STATE_DIM
-    o_prev = o_obs + n * OBS_DIM
-    o_xi = o_prev + n * OBS_DIM
-    o_msg = o_xi + 6
-    o_bc = o_msg + 6 * n
-    o_g = o_bc + 6
-    o_lo = o_g + n * GAINS_DIM
-    o_hi = o_lo + 25 * n
-    o_eps = o_hi + 25 * n
-    o_work = o_eps + 25 * n
-    return o_s, o_obs, o_prev, o_xi, o_msg, o_bc, o_g, o_lo, o_hi, o_eps, o_work, o_work + TEAM_WORK
+    n agents (:func:`policy_buffer_layout`): (S, obs, obs_prev, xi_sum, messages, broadcast, G,
+    LO, HI, EPS, work, size)."""
+    return (offset_at(n, _AT_S), offset_at(n, _AT_OBS), offset_at(n, _AT_OBS_PREV), offset_at(n, _AT_XI_SUM),
+            offset_at(n, _AT_MESSAGES), offset_at(n, _AT_BROADCAST), offset_at(n, _AT_GAINS), offset_at(n, _AT_LO),
+            offset_at(n, _AT_HI), offset_at(n, _AT_EPS), offset_at(n, _AT_WORK), offset_at(n, _AT_SIZE))
 
 
 @njit
@@ -375,16 +406,18 @@ def indirect_policy_step(buf: np.ndarray, rows: tuple, u_cmd: np.ndarray) -> int
     numpy copy of every row (~3 us of Python glue per step). Returns 0, or i + 1 if row i has
     the wrong shape (nothing done)."""
     n = u_cmd.shape[0]
-    o_s, o_obs, o_prev, o_xi, o_msg, o_bc, o_g, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
+    o_s, o_obs, o_prev, o_xi_sum, o_messages, o_broadcast, o_gains, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
     if buf.shape[0] != size or u_cmd.shape[1] != 6:
         raise ValueError("indirect_policy_step: buffer or u_cmd of the wrong size")
     obs = matrix_view(buf, o_obs, n, OBS_DIM)
     bad = copy_observation_rows(rows, obs)
     if bad != 0:
         return bad
-    indirect_team_step(matrix_view(buf, o_s, n, STATE_DIM), obs, matrix_view(buf, o_prev, n, OBS_DIM), buf[0] != 0.0,
-                       vector_view(buf, o_xi, 6), matrix_view(buf, o_msg, n, 6), vector_view(buf, o_bc, 6),
-                       matrix_view(buf, o_g, n, GAINS_DIM), matrix_view(buf, o_lo, n, 25), matrix_view(buf, o_hi, n, 25),
-                       matrix_view(buf, o_eps, n, 25), buf[1], u_cmd, vector_view(buf, o_work, TEAM_WORK))
-    buf[0] = 1.0
+    indirect_team_step(matrix_view(buf, o_s, n, STATE_DIM), obs, matrix_view(buf, o_prev, n, OBS_DIM), buf[_P_STARTED] != 0.0,
+                       vector_view(buf, o_xi_sum, STATE_XI.size), matrix_view(buf, o_messages, n, STATE_XI.size),
+                       vector_view(buf, o_broadcast, STATE_XI.size),
+                       matrix_view(buf, o_gains, n, GAINS_DIM), matrix_view(buf, o_lo, n, BOUNDS_DIM),
+                       matrix_view(buf, o_hi, n, BOUNDS_DIM), matrix_view(buf, o_eps, n, BOUNDS_DIM), buf[_P_DT], u_cmd,
+                       vector_view(buf, o_work, TEAM_WORK))
+    buf[_P_STARTED] = 1.0
     return 0

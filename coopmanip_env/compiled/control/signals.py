@@ -15,11 +15,24 @@ import numpy as np
 from numba import literal_unroll
 
 from coopmanip_env.compiled.jit import njit, njit_inline
-from coopmanip_env.compiled.linalg import mm9, t9
+from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.compiled.plant import tracking_errors9
-from coopmanip_env.compiled.rotations import skew9
+from coopmanip_env.compiled.rotations import mrp_G9, rotation_error9
 from coopmanip_env.compiled.views import matrix_view, vector_view
 from coopmanip_env.observation import OBS
+
+#: The signals of :func:`command_signals_tuple` (and of :func:`command_signals`), in order:
+#: the measured velocity ``xdot = [v; w]``, the commanded velocity and acceleration, p~, sigma~.
+COMMAND_SIGNALS = Layout("command signals", [
+    ("xdot", 6), ("xdot_cmd", 6), ("xddot_cmd", 6), ("p_error", 3), ("sigma_error", 3),
+])
+COMMAND_SIGNALS_DIM = COMMAND_SIGNALS.size()
+#: Where each signal starts in the tuple (for the kernels: ``cs[SIG_XDOT_CMD + k]``).
+SIG_XDOT = COMMAND_SIGNALS["xdot"].offset
+SIG_XDOT_CMD = COMMAND_SIGNALS["xdot_cmd"].offset
+SIG_XDDOT_CMD = COMMAND_SIGNALS["xddot_cmd"].offset
+_SL_XDOT, _SL_XDOT_CMD, _SL_XDDOT_CMD, _SL_P_ERROR, _SL_SIGMA_ERROR = (
+    COMMAND_SIGNALS[k].slice for k in ("xdot", "xdot_cmd", "xddot_cmd", "p_error", "sigma_error"))
 
 _S = OBS.slices
 _P, _R, _V, _W = _S["p"].start, _S["R"].start, _S["v"].start, _S["w"].start
@@ -109,14 +122,13 @@ def _mat9(o: np.ndarray, k: int) -> tuple:
 
 @njit_inline
 def command_signals_tuple(o: np.ndarray, k_p: float, k_s: float) -> tuple:
-    """:func:`command_signals` as one 24-tuple of scalars (no allocation; the hot-path form):
-    ``xdot (6), xdot_cmd (6), xddot_cmd (6), p~ (3), sigma~ (3)``."""
+    """:func:`command_signals` as one tuple of scalars (no allocation; the hot-path form), laid
+    out as :data:`COMMAND_SIGNALS`: ``xdot (6), xdot_cmd (6), xddot_cmd (6), p~ (3), sigma~ (3)``."""
     p, R, v, w = _vec3(o, _P), _mat9(o, _R), _vec3(o, _V), _vec3(o, _W)
     w_ref, a_ref, al_ref = _vec3(o, _WR), _vec3(o, _AR), _vec3(o, _ALR)
     pe0, pe1, pe2, se0, se1, se2, ve0, ve1, ve2, we0, we1, we2 = tracking_errors9(
         p, R, v, w, _vec3(o, _PR), _mat9(o, _RR), _vec3(o, _VR), w_ref)
-    Rt = mm9(R, t9(_mat9(o, _RR)))  # R~ = R R_ref^T
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = Rt
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_error9(R, _mat9(o, _RR))  # R~ = R R_ref^T
     # R~ w_ref and R~ alpha_ref, in the order of mv
     q0 = r00 * w_ref[0] + r01 * w_ref[1] + r02 * w_ref[2]
     q1 = r10 * w_ref[0] + r11 * w_ref[1] + r12 * w_ref[2]
@@ -124,13 +136,7 @@ def command_signals_tuple(o: np.ndarray, k_p: float, k_s: float) -> tuple:
     b0 = r00 * al_ref[0] + r01 * al_ref[1] + r02 * al_ref[2]
     b1 = r10 * al_ref[0] + r11 * al_ref[1] + r12 * al_ref[2]
     b2 = r20 * al_ref[0] + r21 * al_ref[1] + r22 * al_ref[2]
-    # 0.5 G(sigma~) w~ with G = (1 + |s|^2)/2 I3 - [s]x + [s]x^2 (the entries of mrp_G)
-    S = skew9(se0, se1, se2)
-    SS = mm9(S, S)
-    kg = 0.5 * (1.0 + (se0 * se0 + se1 * se1 + se2 * se2))
-    G = (((kg - S[0]) + SS[0]), (((kg * 0.0) - S[1]) + SS[1]), (((kg * 0.0) - S[2]) + SS[2]),
-         (((kg * 0.0) - S[3]) + SS[3]), ((kg - S[4]) + SS[4]), (((kg * 0.0) - S[5]) + SS[5]),
-         (((kg * 0.0) - S[6]) + SS[6]), (((kg * 0.0) - S[7]) + SS[7]), ((kg - S[8]) + SS[8]))
+    G = mrp_G9(se0, se1, se2)  # 0.5 G(sigma~) w~ below
     gw0 = G[0] * we0 + G[1] * we1 + G[2] * we2
     gw1 = G[3] * we0 + G[4] * we1 + G[5] * we2
     gw2 = G[6] * we0 + G[7] * we1 + G[8] * we2
@@ -152,7 +158,7 @@ def command_signals(o: np.ndarray, k_p: float, k_s: float) -> tuple:
     ``xdot`` is the measured [v; w]; gains are scalars (K_p = k_p I3, K_s = k_s I3).
     """
     t = command_signals_tuple(o, k_p, k_s)
-    out = np.empty(24)
-    for i in range(24):
+    out = np.empty(COMMAND_SIGNALS_DIM)
+    for i in range(COMMAND_SIGNALS_DIM):
         out[i] = t[i]
-    return out[0:6], out[6:12], out[12:18], out[18:21], out[21:24]
+    return out[_SL_XDOT], out[_SL_XDOT_CMD], out[_SL_XDDOT_CMD], out[_SL_P_ERROR], out[_SL_SIGMA_ERROR]
