@@ -46,6 +46,7 @@ import numpy as np
 from controllers.base import Prior, ScriptedPolicy, TeamMember
 from coopmanip_env.compiled.control.signals import observation_rows, stack_observations_into
 from coopmanip_env.compiled.actuation import rho_from
+from coopmanip_env.observation import OBS
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.compiled.control.indirect import (XI, THETA, LAM, RHO, STATE_DIM, G_ALPHA, G_KP, G_KS, G_GAMMA, G_KOBS, G_N, G_T, G_UPS, GAINS_DIM, _U, indirect_update, indirect_command, indirect_team_step, policy_layout, indirect_policy_step)
 
@@ -183,7 +184,7 @@ class IndirectAgent(TeamMember):
         return self._s[RHO]
 
     def reset(self, obs: np.ndarray) -> None:
-        xdot = np.concatenate([obs[13:16], obs[16:19]])
+        xdot = np.concatenate([obs[OBS.slices["v"]], obs[OBS.slices["w"]]])
         self._s[XI] = self.gains[G_ALPHA] * xdot
         self._s[THETA] = self._theta0
         self._s[LAM] = 1.0
