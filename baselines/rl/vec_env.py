@@ -206,7 +206,8 @@ class CoopManipVecEnv(VecEnv):
         self._copy_seeds: list[int | None] = [None] * B
         self._actions: np.ndarray | None = None
         obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.features.dim(mode),), np.float32)
-        act_space = gymnasium.spaces.Box(-1.0, 1.0, (6 * N if mode == "centralized" else 6,), np.float32)
+        self._row_shape = (6 * N if mode == "centralized" else 6,)  # one slot's action
+        act_space = gymnasium.spaces.Box(-1.0, 1.0, self._row_shape, np.float32)
         super().__init__(B * self._per_copy, obs_space, act_space)
         if seed is not None:
             self.seed(seed)
@@ -255,7 +256,10 @@ class CoopManipVecEnv(VecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         """Take the actions ((num_envs,) + action shape) of the next :meth:`step_wait`."""
-        self._actions = np.asarray(actions, dtype=np.float64).reshape(self.n_copies, self.n_agents, 6)
+        a = np.asarray(actions, dtype=np.float64)
+        if a.size != self.n_copies * self.n_agents * 6:
+            raise ValueError(f"actions must have shape {(self.num_envs, *self._row_shape)} (one row per slot), got {a.shape}")
+        self._actions = a.reshape(self.n_copies, self.n_agents, 6)
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step every copy: (learner rows, shaped rewards float32, dones, infos), ended copies reset in the same step."""

@@ -270,6 +270,8 @@ def test_bad_input_is_refused():
     venv.reset()
     with pytest.raises(RuntimeError, match="step_async"):
         venv.step_wait()
+    with pytest.raises(ValueError, match=r"shape \(2, 24\)"):
+        venv.step(np.zeros((2, 6), dtype=np.float32))
     bad = np.zeros((2, 6 * N), dtype=np.float32)
     bad[1, 6 * 2 + 3] = np.nan
     with pytest.raises(ValueError, match="copy 1, agent_2"):
