@@ -3,23 +3,259 @@
 The paper leaves many parameters open (object inertia, centre of mass, grasp points, trajectory
 size and period, run length, time step). They are chosen here, in :func:`_paper_base`, and
 nowhere else; the README's configuration reference lists them.
+
+Validation. Every field of :class:`ScenarioConfig` and :class:`FaultEvent` (and every argument
+of :func:`make_scenario`) is checked at construction for type, shape, finiteness and range;
+anything else raises :class:`ConfigError` (a ``ValueError``) whose message names the field,
+shows the value received and says what was expected. A number is an ``int``, a ``float`` or a
+numpy integer or floating scalar; an array is such a number, a (nested) list or tuple of them or
+a real numpy array. ``bool``, ``str``, ``None`` (where the field does not allow it), complex
+numbers, dicts and other objects are rejected. The bounds (SI units) make every accepted
+configuration give finite derived arrays and a finite state and observation at reset:
+
+- lengths (``com_offset``, ``grasp_points``, the position part of ``initial_pose_offset``,
+  ``max_position_error``): ``|x| <= MAX_LENGTH = 1e6`` m; ``side`` in ``[1e-6, 1e6]`` m;
+- ``mass`` in ``[1e-6, 1e9]`` kg; ``inertia_com`` entries ``|I| <= MAX_INERTIA = 1e21`` kg m^2
+  (``MAX_MASS * MAX_LENGTH**2``: J(theta) stays finite, its eigenvalues always converge);
+- the rotation part of ``initial_pose_offset``: norm ``<= pi`` rad (every attitude has such a
+  rotation vector; larger ones only alias these);
+- ``sensor_noise_std``, ``initial_pose_noise_std`` in ``[0, MAX_STD = 1e6]`` (the noisy pose
+  stays finite: a random rotation of ~1e7 rad is still a rotation);
+- ``initial_twist``: finite, unbounded (the state at reset is finite; a divergence later is the
+  environment's termination, "non-finite state");
+- ``dt`` in ``[1e-6, 1e3]`` s, ``duration`` in ``[dt, 1e9]`` s (so ``n_steps <= 1e15 < 2**53``
+  is exact), ``physics_substeps`` in ``[1, 1e6]``;
+- ``n_agents`` in ``[1, MAX_AGENTS = 10000]``, ``FaultEvent.agent`` in ``[0, MAX_AGENTS)``;
+- ``action_scale``, ``reward_scales`` in ``[1e-6, 1e6]`` (they are divided by);
+  ``reward_weights`` in ``[0, 1e6]``; ``max_speed`` in ``(0, 1e6]``;
+- ``force_limit``, ``torque_limit`` in ``(0, inf]`` (inf or None: no saturation); efficiencies
+  in ``(0, 1]``; ``FaultEvent.time`` finite and ``>= 0``.
+
+The checks are a few helpers (:func:`_real`, :func:`_int`, :func:`_real_array`, :func:`_choice`,
+:func:`_text`), each used for every field of its kind.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence, Union
+from typing import Any
 
 import numpy as np
 
-from coopmanip_env.actuation import SATURATION_MODES
-from coopmanip_env.dynamics import is_physically_consistent, pseudo_inertia, theta_from_physical
-from coopmanip_env.trajectory import Lemniscate, Trajectory
+from coopmanip_env.compiled.actuation import SATURATION_MODES
+from coopmanip_env.compiled.dynamics import is_physically_consistent, pseudo_inertia, theta_from_physical
+from coopmanip_env.trajectory import Lemniscate
 
 
 class ConfigError(ValueError):
     """Invalid scenario configuration; the message names the field and what was expected."""
+
+
+# -----------------------------------------------------------------------------------------
+# Bounds (module docstring) and the validators every field goes through
+# -----------------------------------------------------------------------------------------
+MAX_LENGTH = 1e6
+"""Largest admissible length or position [m]."""
+MIN_LENGTH = 1e-6
+"""Smallest admissible cube side [m]."""
+MIN_MASS, MAX_MASS = 1e-6, 1e9
+"""Admissible object mass [kg]."""
+MAX_INERTIA = MAX_MASS * MAX_LENGTH**2
+"""Largest admissible |entry| of the inertia about the centre of mass [kg m^2]."""
+MAX_STD = 1e6
+"""Largest admissible noise standard deviation (sensor noise, random initial offset)."""
+MAX_SPEED = 1e6
+"""Largest admissible ``max_speed`` [m/s, rad/s]."""
+MIN_SCALE, MAX_SCALE = 1e-6, 1e6
+"""Admissible action and reward scales (they are divided by); weights lie in [0, MAX_SCALE]."""
+MIN_DT, MAX_DT = 1e-6, 1e3
+"""Admissible control period [s]."""
+MAX_DURATION = 1e9
+"""Longest admissible episode [s] (with MIN_DT at most 1e15 steps, exact in float64)."""
+MAX_SUBSTEPS = 10**6
+"""Largest admissible number of RK4 sub-steps per control period."""
+MAX_AGENTS = 10_000
+"""Largest admissible number of agents."""
+
+_REPR_MAX = 120
+
+
+def _show(value: Any) -> str:
+    """``repr(value)`` on one line, shortened to about ``_REPR_MAX`` characters (never raises)."""
+    try:
+        text = " ".join(repr(value).split())
+    except Exception:  # a broken __repr__, an int too long to print, a self-referencing list...
+        text = f"<{type(value).__name__} object>"
+    if len(text) > _REPR_MAX:
+        text = text[: _REPR_MAX - 30] + " ... " + text[-25:]
+    return text
+
+
+def _fail(name: str, value: Any, expected: str, why: str = "") -> ConfigError:
+    """The error for field ``name``: what was expected, the value received and, if given, why not."""
+    return ConfigError(f"{name} must be {expected}; got {_show(value)}" + (f" ({why})" if why else ""))
+
+
+def _is_number(x: Any) -> bool:
+    """A real number: int, float or a numpy integer/floating scalar; not a bool."""
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+
+def _fmt(x: float) -> str:
+    return "pi" if x == np.pi else f"{x:g}"
+
+
+def _range(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    """The bound after a description: ``" >= 0"``, ``" in (0, 1]"``, ``" <= 5"`` or ``""``."""
+    if lo == -np.inf and hi == np.inf:
+        return ""
+    if hi == np.inf:
+        return f" {'>' if lo_open else '>='} {_fmt(lo)}"
+    if lo == -np.inf:
+        return f" {'<' if hi_open else '<='} {_fmt(hi)}"
+    return f" in {'(' if lo_open else '['}{_fmt(lo)}, {_fmt(hi)}{')' if hi_open else ']'}"
+
+
+def _to_float_array(name: str, value: Any, expected: Callable[[], str], max_ndim: int) -> np.ndarray:
+    """``value`` as a float array of at most ``max_ndim`` dimensions, or a :class:`ConfigError`.
+
+    Accepts a number, a (nested) list or tuple of numbers, or a numpy array of integers or
+    floats; every element is checked (so ``[1.0, True]`` or ``["1"]`` are rejected, unlike
+    with ``np.asarray``). ``expected()`` gives the message's expectation (built on failure only)."""
+
+    def fail(why: str) -> ConfigError:
+        return _fail(name, value, expected(), why)
+
+    too_deep = f"more than {max_ndim} dimension{'' if max_ndim == 1 else 's'}"
+
+    def convert(v: Any, depth: int) -> Any:
+        if _is_number(v):
+            try:
+                return float(v)
+            except OverflowError:
+                raise fail("a number too large for a float") from None
+        if isinstance(v, np.ndarray):
+            if v.dtype.kind == "O":
+                return convert(v.tolist(), depth) if v.ndim else convert(v.item(), depth)
+            if v.dtype.kind not in "iuf":
+                raise fail(f"an array of dtype {v.dtype}, not of real numbers")
+            if depth + v.ndim > max_ndim:
+                raise fail(too_deep)
+            with np.errstate(over="ignore"):
+                return v.astype(float)
+        if isinstance(v, (list, tuple)):
+            if depth >= max_ndim:
+                raise fail(too_deep)
+            items = [convert(x, depth + 1) for x in v]
+            if not all(type(x) is float for x in items):
+                if len({np.shape(x) for x in items}) > 1:
+                    raise fail("a ragged sequence")
+                return np.array(items, dtype=float) if items else np.zeros(0)
+            return items
+        raise fail(f"{type(v).__name__}, not a real number" if v is value else f"contains a {type(v).__name__}: {_show(v)}")
+
+    return np.asarray(convert(value, 0), dtype=float)
+
+
+def _check_range(name: str, value: Any, arr: np.ndarray, expected: Callable[[], str], lo: float, hi: float,
+                 lo_open: bool, hi_open: bool, allow_inf: bool, rows: str | None) -> None:
+    """ConfigError naming the first element of ``arr`` that is NaN, infinite (unless
+    ``allow_inf``) or outside the interval from lo to hi."""
+    with np.errstate(invalid="ignore"):
+        above_lo = arr > lo if lo_open else arr >= lo  # False for NaN
+        below_hi = arr < hi if hi_open else arr <= hi
+    ok = above_lo & below_hi
+    if not allow_inf and (lo == -np.inf or hi == np.inf):  # finite bounds already exclude +-inf
+        ok &= np.isfinite(arr)
+    if ok.all():
+        return
+    idx = tuple(int(i) for i in np.argwhere(~ok)[0])
+    x = float(arr[idx])
+    if np.isnan(x):
+        reason = "not a number"
+    elif np.isinf(x) and not allow_inf:
+        reason = "not finite"
+    else:
+        reason = "below the range" if not above_lo[idx] else "above the range"
+    if arr.ndim == 0:
+        raise _fail(name, value, expected(), reason)
+    where = f"{rows}_{idx[0]}, element {idx[1]}" if rows and arr.ndim == 2 else f"element {list(idx)}"
+    raise _fail(name, value, expected(), f"{where} = {x!r} is {reason}")
+
+
+def _real(name: str, value: Any, lo: float = -np.inf, hi: float = np.inf, *, lo_open: bool = False,
+          hi_open: bool = False, what: str = "a finite number") -> float:
+    """A real number (not a bool, string or array) that is finite and in the interval; as float."""
+
+    def expected() -> str:
+        return what + _range(lo, hi, lo_open, hi_open)
+
+    if not _is_number(value):
+        raise _fail(name, value, expected(), f"{type(value).__name__}, not a real number")
+    try:
+        x = float(value)
+    except OverflowError:
+        raise _fail(name, value, expected(), "a number too large for a float") from None
+    if not (x > lo if lo_open else x >= lo) or not (x < hi if hi_open else x <= hi) or not math.isfinite(x):
+        _check_range(name, value, np.asarray(x), expected, lo, hi, lo_open, hi_open, False, None)
+    return x
+
+
+def _int(name: str, value: Any, lo: int, hi: int) -> int:
+    """An integer (int or numpy integer, not a bool or a float) in [lo, hi]; as int."""
+    expected = f"an integer in [{lo}, {hi}]"
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise _fail(name, value, expected, f"{type(value).__name__}, not an integer")
+    if not lo <= value <= hi:
+        raise _fail(name, value, expected, "out of range")
+    return int(value)
+
+
+def _real_array(name: str, value: Any, shapes: Sequence[tuple], what: str, lo: float = -np.inf, hi: float = np.inf, *,
+                lo_open: bool = False, hi_open: bool = False, allow_inf: bool = False, rows: str | None = None) -> np.ndarray:
+    """A float array of one of ``shapes`` (``()`` is a scalar), every element finite (or +-inf
+    if ``allow_inf``) and in the interval. ``what`` describes the accepted shapes in words;
+    ``rows="agent"`` names the row of a bad element of a 2-D array ``agent_i``."""
+
+    def expected() -> str:
+        return f"{what}, each{'' if allow_inf else ' finite'}{_range(lo, hi, lo_open, hi_open)}"
+
+    arr = _to_float_array(name, value, expected, max(len(s) for s in shapes))
+    if arr.shape not in shapes:
+        raise _fail(name, value, expected(), f"shape {arr.shape}")
+    _check_range(name, value, arr, expected, lo, hi, lo_open, hi_open, allow_inf, rows)
+    return arr
+
+
+def _choice(name: str, value: Any, options: Any) -> str:
+    """One of the strings ``options``."""
+    if not isinstance(value, str) or value not in options:
+        raise _fail(name, value, f"one of {sorted(options)}")
+    return value
+
+
+def _frozen(arr: np.ndarray | float | None) -> Any:
+    """The stored form of a validated number or array: a float, or nested tuples of floats in
+    the same shape (immutable, hashable, float64 whatever the dtype given); None stays None."""
+    if arr is None:
+        return None
+    arr = np.asarray(arr, dtype=float)
+    return float(arr) if arr.ndim == 0 else _tuples(arr.tolist())
+
+
+def _tuples(x: Any) -> Any:
+    return tuple(_tuples(v) for v in x) if isinstance(x, list) else x
+
+
+def _text(name: str, value: Any) -> str:
+    """A non-blank string."""
+    if not isinstance(value, str) or not value.strip():
+        raise _fail(name, value, "a non-empty string")
+    return value
 
 
 @dataclass(frozen=True)
@@ -32,34 +268,32 @@ class FaultEvent:
 
     time: float
     agent: int
-    efficiency: Union[float, Sequence[float]]
+    efficiency: float | Sequence[float]
 
     def __post_init__(self) -> None:
-        if isinstance(self.time, (bool, np.bool_)) or not (
-            isinstance(self.time, (int, float, np.integer, np.floating)) and np.isfinite(self.time) and self.time >= 0
-        ):
-            raise ConfigError(f"FaultEvent.time must be a finite time >= 0 s, got {self.time!r}")
-        object.__setattr__(self, "time", float(self.time))
-        if isinstance(self.agent, (bool, np.bool_)) or not isinstance(self.agent, (int, np.integer)) or self.agent < 0:
-            raise ConfigError(f"FaultEvent.agent must be a 0-based agent index >= 0, got {self.agent!r}")
-        lam = np.broadcast_to(np.asarray(self.efficiency, dtype=float), (6,)) if np.ndim(self.efficiency) == 0 else np.asarray(self.efficiency, dtype=float)
-        if lam.shape != (6,) or not np.all(np.isfinite(lam)) or np.any(lam <= 0) or np.any(lam > 1):
-            raise ConfigError(
-                f"FaultEvent.efficiency of agent {self.agent} at t={self.time} must be a scalar or 6 values in (0, 1], got {self.efficiency!r}"
-            )
-        object.__setattr__(self, "efficiency", tuple(float(v) for v in lam))
+        t = _real("FaultEvent.time", self.time, 0.0, what="a finite time [s]")
+        object.__setattr__(self, "time", t)
+        agent = _int("FaultEvent.agent", self.agent, 0, MAX_AGENTS - 1)
+        object.__setattr__(self, "agent", agent)
+        lam = _real_array(
+            f"FaultEvent.efficiency of agent {agent} at t={t:g}", self.efficiency, ((), (6,)),
+            "a scalar or 6 values [f_x, f_y, f_z, t_x, t_y, t_z]", 0.0, 1.0, lo_open=True,
+        )
+        object.__setattr__(self, "efficiency", tuple(float(v) for v in np.broadcast_to(lam, (6,))))
 
 
-def grasp_points_on_faces(n_agents: int, side: float = 1.0, centre_offset: Sequence[float] = (0.0, 0.0, -0.5)) -> np.ndarray:
+def grasp_points_on_faces(
+    n_agents: int, side: float = 1.0, centre_offset: Sequence[float] | np.ndarray = (0.0, 0.0, -0.5)
+) -> np.ndarray:
     """Place ``n_agents`` grasp points on the faces of a cube (P coordinates, m), shape (N, 3).
 
     Agents go first to the centres of the four side faces in the order +x, +y, -x, -y (so agents
     1 and 3, and 2 and 4, face each other), then to the bottom and the top face; beyond six they
     are spread over the side faces at alternating heights. The top face holds P itself.
     """
-    if not isinstance(n_agents, (int, np.integer)) or n_agents < 1:
-        raise ConfigError(f"n_agents must be an integer >= 1, got {n_agents!r}")
-    c = np.asarray(centre_offset, dtype=float)
+    n_agents = _int("n_agents", n_agents, 1, MAX_AGENTS)
+    side = _real("side", side, MIN_LENGTH, MAX_LENGTH, what="a cube side [m]")
+    c = _real_array("centre_offset", centre_offset, ((3,),), "3 values [m]", -MAX_LENGTH, MAX_LENGTH)
     hs = 0.5 * side
     normals = [(1, 0, 0), (0, 1, 0), (-1, 0, 0), (0, -1, 0), (0, 0, -1), (0, 0, 1)]
     pts = []
@@ -77,12 +311,21 @@ def grasp_points_on_faces(n_agents: int, side: float = 1.0, centre_offset: Seque
     return np.array(pts)
 
 
+@functools.lru_cache(maxsize=16)
+def _seeded_draws(n: int) -> np.ndarray:
+    """The first ``n`` seeded draws of :func:`_tangential_directions`, (n, 3), read-only (computed once per n)."""
+    rng = np.random.default_rng(20240601)
+    out = np.array([rng.standard_normal(3) for _ in range(n)]).reshape(n, 3)
+    out.setflags(write=False)
+    return out
+
+
 def _tangential_directions(normals: np.ndarray) -> np.ndarray:
     """Fixed unit directions, each orthogonal to its row of ``normals`` (seeded, so every run agrees)."""
-    rng = np.random.default_rng(20240601)
+    draws = _seeded_draws(len(normals))
     out = np.zeros_like(normals)
     for i, nrm in enumerate(normals):
-        d = rng.standard_normal(3)
+        d = draws[i].copy()
         nn = np.linalg.norm(nrm)
         if nn > 0:
             d -= (d @ nrm) / nn**2 * nrm
@@ -95,24 +338,26 @@ def cube_inertia(mass: float, side: float) -> np.ndarray:
     return np.eye(3) * mass * side * side / 6.0
 
 
-def _as_limits(value: Any, n: int, name: str) -> np.ndarray:
-    """None -> inf; scalar -> all; (3,) -> per axis, every agent; (N,) -> per agent (N != 3);
+def _as_limits(value: Any, n: int, name: str) -> tuple[np.ndarray | None, np.ndarray]:
+    """(the validated value as an array, or None; the (N, 3) limits it means).
+
+    None -> inf; scalar -> all; (3,) -> per axis, every agent; (N,) -> per agent (N != 3);
     (N, 3) -> per agent, per axis. Three values always mean three axes (with N = 3 agents, give
     per-agent limits as an (N, 3) array)."""
     if value is None:
-        return np.full((n, 3), np.inf)
-    arr = np.asarray(value, dtype=float)
+        return None, np.full((n, 3), np.inf)
+    arr = _real_array(
+        name, value, ((), (3,), (n,), (n, 3)),
+        f"None, a scalar, 3 per-axis values, N={n} per-agent values or an array of shape ({n}, 3) (inf or None: no saturation)",
+        0.0, np.inf, lo_open=True, allow_inf=True, rows="agent",
+    )
     if arr.ndim == 0:
-        arr = np.full((n, 3), float(arr))
-    elif arr.shape == (3,):
-        arr = np.tile(arr, (n, 1))
-    elif arr.shape == (n,):
-        arr = np.repeat(arr[:, None], 3, axis=1)
-    elif arr.shape != (n, 3):
-        raise ConfigError(f"{name} must be None, a scalar, 3 per-axis values, N={n} per-agent values or an ({n}, 3) array; got shape {arr.shape}")
-    if np.any(np.isnan(arr)) or np.any(arr <= 0):
-        raise ConfigError(f"{name} must be positive (use None or inf for no saturation), got {value!r}")
-    return arr
+        return arr, np.full((n, 3), float(arr))
+    if arr.shape == (3,):
+        return arr, np.tile(arr, (n, 1))
+    if arr.shape == (n,):
+        return arr, np.repeat(arr[:, None], 3, axis=1)
+    return arr, arr
 
 
 @dataclass(frozen=True)
@@ -185,99 +430,131 @@ class ScenarioConfig:
 
     # ---------------------------------------------------------------------------------------
     def __post_init__(self) -> None:
-        def positive(name: str) -> None:
-            val = getattr(self, name)
-            if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)) or not np.isfinite(val) or val <= 0:
-                raise ConfigError(f"{name} must be a positive finite number, got {val!r}")
-
-        for name in ("side", "mass", "dt", "duration", "max_position_error", "max_speed"):
-            positive(name)
-        if isinstance(self.n_agents, bool) or not isinstance(self.n_agents, (int, np.integer)) or self.n_agents < 1:
-            raise ConfigError(f"n_agents must be an integer >= 1, got {self.n_agents!r}")
-        if isinstance(self.physics_substeps, bool) or not isinstance(self.physics_substeps, (int, np.integer)) or self.physics_substeps < 1:
-            raise ConfigError(f"physics_substeps must be an integer >= 1, got {self.physics_substeps!r}")
-        if self.duration < self.dt:
-            raise ConfigError(f"duration ({self.duration} s) must be at least one control period dt ({self.dt} s)")
-        com = np.asarray(self.com_offset, dtype=float)
-        if com.shape != (3,) or not np.all(np.isfinite(com)):
-            raise ConfigError(f"com_offset must be 3 finite values [m], got {self.com_offset!r}")
-        Ic = np.asarray(self.inertia_com, dtype=float)
-        if Ic.shape != (3, 3) or not np.all(np.isfinite(Ic)) or not np.allclose(Ic, Ic.T):
-            raise ConfigError(f"inertia_com must be a symmetric 3x3 matrix [kg m^2], got {self.inertia_com!r}")
-        theta = theta_from_physical(float(self.mass), com, Ic)
-        if not is_physically_consistent(theta):
-            eig = np.linalg.eigvalsh(pseudo_inertia(theta)).min()
+        # Every field goes through one of the validators above (bounds: module docstring) and
+        # is stored in canonical form, same value and shape: numbers as float (counts as int),
+        # arrays as nested tuples of floats, faults sorted by time (a float16 given cannot
+        # overflow later, a list given cannot be changed after validation).
+        _text("name", self.name)
+        # --- object
+        stored: dict[str, Any] = {}
+        stored["side"] = side = _real("side", self.side, MIN_LENGTH, MAX_LENGTH, what="a cube side [m]")
+        stored["mass"] = mass = _real("mass", self.mass, MIN_MASS, MAX_MASS, what="a mass [kg]")
+        what = "3 values [m] (centre of mass seen from P)"
+        com = _real_array("com_offset", self.com_offset, ((3,),), what, -MAX_LENGTH, MAX_LENGTH)
+        what = "a symmetric 3x3 matrix [kg m^2]"
+        Ic = _real_array("inertia_com", self.inertia_com, ((3, 3),), what, -MAX_INERTIA, MAX_INERTIA)
+        stored["com_offset"], stored["inertia_com"] = _frozen(com), _frozen(Ic)
+        if not np.allclose(Ic, Ic.T):
+            raise _fail("inertia_com", self.inertia_com, what, "not symmetric")
+        theta = theta_from_physical(mass, com, Ic)
+        try:
+            consistent = is_physically_consistent(theta)
+            smallest = np.nan if consistent else float(np.linalg.eigvalsh(pseudo_inertia(theta)).min())
+        except np.linalg.LinAlgError:  # cannot happen within the bounds; still a ConfigError
+            consistent, smallest = False, np.nan
+        if not consistent:
             raise ConfigError(
                 f"inertial parameters are not physically consistent: J(theta) must be positive definite "
-                f"(smallest eigenvalue {eig:.3g}); check mass, com_offset and inertia_com (triangle inequalities)"
+                f"(smallest eigenvalue {smallest:.3g}); check mass ({_show(self.mass)}), com_offset ({_show(self.com_offset)}) "
+                f"and inertia_com ({_show(self.inertia_com)}) (triangle inequalities)"
             )
-        n = int(self.n_agents)
-        if not (isinstance(self.grasp_error, (int, float, np.integer, np.floating)) and np.isfinite(self.grasp_error) and 0 <= self.grasp_error < 0.5 * self.side):
-            raise ConfigError(f"grasp_error must lie in [0, side/2) m, got {self.grasp_error!r}")
+        # --- agents
+        stored["n_agents"] = n = _int("n_agents", self.n_agents, 1, MAX_AGENTS)
+        grasp_error = _real("grasp_error", self.grasp_error, 0.0, 0.5 * side, hi_open=True, what="a distance [m] below side/2")
+        stored["grasp_error"] = grasp_error
         if self.grasp_points is None:
-            grasp = grasp_points_on_faces(n, self.side, self._geometric_centre())
-            if self.grasp_error > 0:
-                grasp = grasp + self.grasp_error * _tangential_directions(grasp - self._geometric_centre())
+            centre = np.array([0.0, 0.0, -0.5 * side])  # _geometric_centre() of the validated side
+            grasp = grasp_points_on_faces(n, side, centre)
+            if grasp_error > 0:
+                grasp = grasp + grasp_error * _tangential_directions(grasp - centre)
         else:
-            grasp = np.asarray(self.grasp_points, dtype=float)
-            if grasp.ndim != 2 or grasp.shape[1] != 3:
-                raise ConfigError(f"grasp_points must be an (N, 3) array [m], got shape {grasp.shape}")
-            if grasp.shape[0] != n:
-                raise ConfigError(f"grasp_points has {grasp.shape[0]} rows but n_agents is {n}: one grasp point per agent expected")
-            if not np.all(np.isfinite(grasp)):
-                raise ConfigError("grasp_points must be finite")
-        limits = np.hstack([_as_limits(self.force_limit, n, "force_limit"), _as_limits(self.torque_limit, n, "torque_limit")])
-        if self.saturation_mode not in SATURATION_MODES:
-            raise ConfigError(f"saturation_mode must be one of {sorted(SATURATION_MODES)}, got {self.saturation_mode!r}")
+            what = f"None or an array of shape ({n}, 3) [m] (one grasp point per agent, n_agents = {n})"
+            grasp = _real_array("grasp_points", self.grasp_points, ((n, 3),), what, -MAX_LENGTH, MAX_LENGTH, rows="agent")
+            stored["grasp_points"] = _frozen(grasp)
+        force, force_limits = _as_limits(self.force_limit, n, "force_limit")
+        torque, torque_limits = _as_limits(self.torque_limit, n, "torque_limit")
+        stored["force_limit"], stored["torque_limit"] = _frozen(force), _frozen(torque)
+        limits = np.hstack([force_limits, torque_limits])
+        _choice("saturation_mode", self.saturation_mode, SATURATION_MODES)
         if self.initial_efficiency is None:
             lam0 = np.ones((n, 6))
         else:
-            lam0 = np.asarray(self.initial_efficiency, dtype=float)
-            if lam0.ndim == 0 or lam0.shape == (6,):
-                lam0 = np.broadcast_to(lam0, (n, 6)).copy()
-            if lam0.shape != (n, 6):
-                raise ConfigError(f"initial_efficiency must have shape ({n}, 6), got {lam0.shape}")
-            bad = np.argwhere(~((lam0 > 0) & (lam0 <= 1)))
-            if bad.size:
-                i = int(bad[0, 0])
-                raise ConfigError(f"initial_efficiency of agent_{i} must lie in (0, 1], got {lam0[i].tolist()}")
-        faults = tuple(self.faults)
-        for ev in faults:
-            if not isinstance(ev, FaultEvent):
-                raise ConfigError(f"faults must be FaultEvent instances, got {ev!r}")
-            if ev.agent >= n:
-                raise ConfigError(f"fault at t={ev.time} names agent {ev.agent} (agent_{ev.agent}) but there are only {n} agents (agent_0..agent_{n-1})")
-        faults = tuple(sorted(faults, key=lambda e: e.time))
-        noise = np.asarray(self.sensor_noise_std, dtype=float)
-        if noise.ndim == 0:
-            noise = np.full(4, float(noise))
-        if noise.shape != (4,) or not np.all(np.isfinite(noise)) or np.any(noise < 0):
-            raise ConfigError(f"sensor_noise_std must be a scalar or 4 values >= 0 (p, attitude, v, w), got {self.sensor_noise_std!r}")
-        for name, size in (("initial_pose_offset", 6), ("initial_twist", 6)):
-            arr = np.asarray(getattr(self, name), dtype=float)
-            if arr.shape != (size,) or not np.all(np.isfinite(arr)):
-                raise ConfigError(f"{name} must be {size} finite values, got {getattr(self, name)!r}")
-        if not np.isfinite(self.initial_pose_noise_std) or self.initial_pose_noise_std < 0:
-            raise ConfigError(f"initial_pose_noise_std must be >= 0, got {self.initial_pose_noise_std!r}")
-        if not callable(getattr(self.trajectory, "evaluate", None)):
-            raise ConfigError(f"trajectory must have an evaluate(t) method returning a Reference, got {self.trajectory!r}")
-        if self.action_mode not in ("raw", "normalized"):
-            raise ConfigError(f"action_mode must be 'raw' or 'normalized', got {self.action_mode!r}")
-        scale = np.asarray(self.action_scale, dtype=float)
-        if scale.shape != (2,) or np.any(~np.isfinite(scale)) or np.any(scale <= 0):
-            raise ConfigError(f"action_scale must be two positive values (force N, torque N m), got {self.action_scale!r}")
-        rw = np.asarray(self.reward_weights, dtype=float)
-        if rw.shape != (3,) or np.any(~np.isfinite(rw)) or np.any(rw < 0):
-            raise ConfigError(f"reward_weights must be three values >= 0, got {self.reward_weights!r}")
-        rs = np.asarray(self.reward_scales, dtype=float)
-        if rs.shape != (2,) or np.any(~np.isfinite(rs)) or np.any(rs <= 0):
-            raise ConfigError(f"reward_scales must be two positive values, got {self.reward_scales!r}")
+            what = f"None, a scalar, 6 values or an array of shape ({n}, 6)"
+            shapes = ((), (6,), (n, 6))
+            lam0 = _real_array("initial_efficiency", self.initial_efficiency, shapes, what, 0.0, 1.0, lo_open=True, rows="agent")
+            stored["initial_efficiency"] = _frozen(lam0)
+            lam0 = np.broadcast_to(lam0, (n, 6))
+        stored["faults"] = self._validated_faults(n)
+        # --- sensing, reference, initial state
+        what = "a scalar or 4 values (p [m], attitude [rad], v [m/s], w [rad/s])"
+        noise = _real_array("sensor_noise_std", self.sensor_noise_std, ((), (4,)), what, 0.0, MAX_STD)
+        stored["sensor_noise_std"] = _frozen(noise)
+        noise = np.broadcast_to(noise, (4,))
+        try:
+            evaluate = getattr(self.trajectory, "evaluate", None)
+        except Exception:  # a property that raises
+            evaluate = None
+        if isinstance(self.trajectory, type) or not callable(evaluate):
+            is_class = isinstance(self.trajectory, type)
+            why = "a class, not an instance" if is_class else f"{type(self.trajectory).__name__} has no callable evaluate"
+            raise _fail("trajectory", self.trajectory, "an object with a method evaluate(t) -> Reference, e.g. Lemniscate()", why)
+        what = "6 values: position [m] (3) then rotation vector [rad] (3) of norm <= pi"
+        off = _real_array("initial_pose_offset", self.initial_pose_offset, ((6,),), what, -MAX_LENGTH, MAX_LENGTH)
+        angle = float(np.linalg.norm(off[3:]))
+        if angle > np.pi * (1 + 1e-12):
+            raise _fail("initial_pose_offset", self.initial_pose_offset, what, f"rotation angle {angle:.6g} rad > pi")
+        stored["initial_pose_offset"] = _frozen(off)
+        # unbounded: the state at reset stays finite, a divergence is reported as a termination
+        twist = _real_array("initial_twist", self.initial_twist, ((6,),), "6 values: v [m/s] (3) then w [rad/s] (3)")
+        stored["initial_twist"] = _frozen(twist)
+        pose_std = _real("initial_pose_noise_std", self.initial_pose_noise_std, 0.0, MAX_STD, what="a scalar std [m, rad]")
+        stored["initial_pose_noise_std"] = pose_std
+        # --- timing
+        stored["dt"] = dt = _real("dt", self.dt, MIN_DT, MAX_DT, what="a control period [s]")
+        stored["physics_substeps"] = _int("physics_substeps", self.physics_substeps, 1, MAX_SUBSTEPS)
+        what = f"an episode length [s] of at least one control period (dt = {dt:g} s)"
+        stored["duration"] = _real("duration", self.duration, dt, MAX_DURATION, what=what)
+        # --- agent interface, reward, termination
+        _choice("action_mode", self.action_mode, ("raw", "normalized"))
+        for name, size, what, lo in (
+            ("action_scale", 2, "2 values (force [N], torque [N m])", MIN_SCALE),
+            ("reward_weights", 3, "3 weights (position, orientation, effort)", 0.0),
+            ("reward_scales", 2, "2 scales (position [m], orientation [-])", MIN_SCALE),
+        ):
+            stored[name] = _frozen(_real_array(name, getattr(self, name), ((size,),), what, lo, MAX_SCALE))
+        max_pos = _real("max_position_error", self.max_position_error, 0.0, MAX_LENGTH, lo_open=True, what="a distance [m]")
+        stored["max_position_error"] = max_pos
+        stored["max_speed"] = _real("max_speed", self.max_speed, 0.0, MAX_SPEED, lo_open=True, what="a speed [m/s and rad/s]")
         # derived arrays, read-only, computed once
-        for key, arr in (("theta", theta), ("grasp_array", grasp), ("limits", limits), ("efficiency0", lam0), ("noise_std", noise)):
-            arr = np.array(arr, dtype=float)
+        derived = {"theta": theta, "grasp_array": grasp, "limits": limits, "efficiency0": lam0, "noise_std": noise}
+        for key, value in derived.items():
+            arr = np.array(value, dtype=float)
             arr.setflags(write=False)
             object.__setattr__(self, "_" + key, arr)
-        object.__setattr__(self, "faults", faults)
+        for key, value in stored.items():
+            object.__setattr__(self, key, value)
+
+    def _validated_faults(self, n: int) -> tuple[FaultEvent, ...]:
+        """``faults`` as a tuple of :class:`FaultEvent` naming existing agents, sorted by time."""
+        what = "a tuple or list of FaultEvent(time, agent, efficiency)"
+        value = self.faults
+        if isinstance(value, FaultEvent):
+            raise _fail("faults", value, what, "a single FaultEvent: wrap it, faults=(event,)")
+        if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
+            raise _fail("faults", value, what, f"{type(value).__name__}, not a sequence")
+        try:
+            faults = tuple(value)
+        except TypeError:
+            raise _fail("faults", value, what, f"{type(value).__name__} cannot be iterated") from None
+        for k, ev in enumerate(faults):
+            if not isinstance(ev, FaultEvent):
+                raise _fail("faults", value, what, f"item {k} is {_show(ev)}, not a FaultEvent")
+            if ev.agent >= n:
+                raise _fail(
+                    "faults", value, f"events naming one of the {n} agents (agent_0..agent_{n - 1})",
+                    f"the event at t={ev.time:g} names agent {ev.agent} (agent_{ev.agent})",
+                )
+        return tuple(sorted(faults, key=lambda e: e.time))
 
     # ---------------------------------------------------------------------------------------
     def _geometric_centre(self) -> np.ndarray:
@@ -311,13 +588,14 @@ class ScenarioConfig:
     @property
     def n_steps(self) -> int:
         """Number of control steps in an episode (duration / dt, rounded)."""
-        return int(round(self.duration / self.dt))
+        return round(self.duration / self.dt)
 
     @property
     def agent_names(self) -> list[str]:
+        """``agent_0 ... agent_{N-1}``."""
         return [f"agent_{i}" for i in range(self.n_agents)]
 
-    def replace(self, **overrides: Any) -> "ScenarioConfig":
+    def replace(self, **overrides: Any) -> ScenarioConfig:
         """A copy with fields replaced by name; an unknown name is a :class:`ConfigError`."""
         names = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(overrides) - names)
@@ -355,7 +633,9 @@ def _paper_base(name: str) -> ScenarioConfig:
         mass=mass,
         # centre of mass slightly off the geometric centre (0, 0, -0.5): unknown to the controllers
         com_offset=(0.02, -0.015, -0.48),
-        inertia_com=tuple(map(tuple, cube_inertia(mass, side) + np.array([[0.3, 0.1, 0.0], [0.1, -0.2, 0.05], [0.0, 0.05, 0.4]]))),
+        inertia_com=tuple(
+            map(tuple, cube_inertia(mass, side) + np.array([[0.3, 0.1, 0.0], [0.1, -0.2, 0.05], [0.0, 0.05, 0.4]]))
+        ),
         n_agents=4,
         grasp_points=None,
         grasp_error=0.03,
@@ -390,7 +670,7 @@ def _paper_3() -> ScenarioConfig:
 PRESETS = {"paper-1": _paper_1, "paper-2": _paper_2, "paper-3": _paper_3}
 
 
-def make_scenario(scenario: Union[str, ScenarioConfig] = "paper-1", **overrides: Any) -> ScenarioConfig:
+def make_scenario(scenario: str | ScenarioConfig = "paper-1", **overrides: Any) -> ScenarioConfig:
     """A preset by name (``"paper-1"``, ``"paper-2"``, ``"paper-3"``) or a config, with overrides by field name."""
     if isinstance(scenario, ScenarioConfig):
         base = scenario
@@ -399,5 +679,5 @@ def make_scenario(scenario: Union[str, ScenarioConfig] = "paper-1", **overrides:
             raise ConfigError(f"unknown scenario {scenario!r}; presets: {sorted(PRESETS)}")
         base = PRESETS[scenario]()
     else:
-        raise ConfigError(f"scenario must be a preset name or a ScenarioConfig, got {type(scenario).__name__}")
+        raise _fail("scenario", scenario, f"a preset name {sorted(PRESETS)} or a ScenarioConfig", type(scenario).__name__)
     return base.replace(**overrides) if overrides else base
