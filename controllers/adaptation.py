@@ -8,7 +8,7 @@ Bregman divergence), :mod:`~coopmanip_env.compiled.control.geodesic` (geodesic a
 and :mod:`~coopmanip_env.compiled.control.projection` (smooth projection, box steps).
 """
 
-from coopmanip_env.compiled.control.geodesic import (  # noqa: F401
+from coopmanip_env.compiled.control.geodesic import (
     GEODESIC_EVAL_WORK,
     GEODESIC_FACTORS_WORK,
     MAX_LOG_STEP,
@@ -20,7 +20,7 @@ from coopmanip_env.compiled.control.geodesic import (  # noqa: F401
     spd_geodesic_step,
     theta_step,
 )
-from coopmanip_env.compiled.control.natural_gradient import (  # noqa: F401
+from coopmanip_env.compiled.control.natural_gradient import (
     NATURAL_VELOCITY_WORK,
     B_matrix,
     B_matrix_into,
@@ -28,7 +28,7 @@ from coopmanip_env.compiled.control.natural_gradient import (  # noqa: F401
     metric,
     natural_velocity,
 )
-from coopmanip_env.compiled.control.projection import (  # noqa: F401
+from coopmanip_env.compiled.control.projection import (
     PROJECT_THETA_WORK,
     ParameterBox,
     box_step1,

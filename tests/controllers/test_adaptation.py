@@ -12,7 +12,19 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from controllers.adaptation import MAX_LOG_STEP, B_matrix, ParameterBox, box_step_diag, bregman_divergence, metric, natural_velocity, project_box_diag, project_theta, spd_geodesic_step, theta_step
+from controllers.adaptation import (
+    MAX_LOG_STEP,
+    B_matrix,
+    ParameterBox,
+    box_step_diag,
+    bregman_divergence,
+    metric,
+    natural_velocity,
+    project_box_diag,
+    project_theta,
+    spd_geodesic_step,
+    theta_step,
+)
 from coopmanip_env.compiled.dynamics import is_physically_consistent, pseudo_inertia, theta_from_physical
 
 
@@ -120,6 +132,7 @@ def rng() -> np.random.Generator:
 # ----------------------------------------------------------------------------------------
 # B(c), metric, natural velocity
 # ----------------------------------------------------------------------------------------
+@pytest.mark.kernel
 def test_B_matrix_trace_identity(rng):
     for _ in range(20):
         c, d = rng.normal(size=10), rng.normal(size=10)
@@ -130,6 +143,7 @@ def test_B_matrix_trace_identity(rng):
         np.testing.assert_allclose(B, B_by_solve(c), atol=1e-12)
 
 
+@pytest.mark.kernel
 def test_metric_trace_formula_is_hessian_of_minus_logdet(rng):
     for _ in range(3):
         theta = random_theta(rng)
@@ -140,6 +154,7 @@ def test_metric_trace_formula_is_hessian_of_minus_logdet(rng):
         np.testing.assert_allclose(g, metric_trace(theta), rtol=1e-11, atol=1e-13)
 
 
+@pytest.mark.kernel
 def test_natural_velocity_equals_metric_solve(rng):
     for _ in range(5):
         theta = random_theta(rng)
@@ -159,6 +174,7 @@ def test_natural_velocity_equals_metric_solve(rng):
     )
 
 
+@pytest.mark.kernel
 def test_natural_flow_is_linear_flow_of_inverse_J(rng):
     """SPEC 5: along theta_dot = gamma g^-1 b, d/dt J^-1 = -gamma B(b)."""
     for _ in range(5):
@@ -175,6 +191,7 @@ def test_natural_flow_is_linear_flow_of_inverse_J(rng):
 # ----------------------------------------------------------------------------------------
 # SPD geodesic step
 # ----------------------------------------------------------------------------------------
+@pytest.mark.kernel
 def test_geodesic_matches_scipy_expm(rng):
     for _ in range(5):
         theta = random_theta(rng)
@@ -185,6 +202,7 @@ def test_geodesic_matches_scipy_expm(rng):
                                        rtol=1e-9, atol=1e-10)
 
 
+@pytest.mark.kernel
 def test_geodesic_first_order_is_euler(rng):
     theta = random_theta(rng)
     v = natural_velocity(theta, rng.normal(size=10), 1.0)
@@ -195,6 +213,7 @@ def test_geodesic_first_order_is_euler(rng):
         assert 3.8 < e1 / e2 < 4.2
 
 
+@pytest.mark.kernel
 def test_geodesic_derivative_is_natural_flow(rng):
     """d/ds J(theta(s))^-1 at s = 0 equals -gamma B(b) for the natural velocity (SPEC 5)."""
     theta = random_theta(rng)
@@ -207,6 +226,7 @@ def test_geodesic_derivative_is_natural_flow(rng):
     np.testing.assert_allclose(dJi, -4.0 * B_by_solve(b), rtol=1e-6, atol=1e-7)
 
 
+@pytest.mark.kernel
 def test_geodesic_stays_spd_for_huge_steps(rng):
     for _ in range(50):
         theta = random_theta(rng) if rng.random() < 0.5 else cube_theta()
@@ -218,6 +238,7 @@ def test_geodesic_stays_spd_for_huge_steps(rng):
             assert is_physically_consistent(nxt)
 
 
+@pytest.mark.kernel
 def test_geodesic_cap_is_the_same_geodesic_shortened(rng):
     theta = random_theta(rng)
     v = 1e3 * rng.normal(size=10)
@@ -227,6 +248,7 @@ def test_geodesic_cap_is_the_same_geodesic_shortened(rng):
     np.testing.assert_allclose(spd_geodesic_step(theta, v, 1e6), geodesic_ref(theta, v, s), rtol=1e-6, atol=1e-9)
 
 
+@pytest.mark.kernel
 def test_geodesic_rejects_inconsistent_theta():
     theta = cube_theta()
     theta[0] = -1.0
@@ -237,6 +259,7 @@ def test_geodesic_rejects_inconsistent_theta():
 # ----------------------------------------------------------------------------------------
 # Bregman divergence
 # ----------------------------------------------------------------------------------------
+@pytest.mark.kernel
 def test_bregman_matches_definition_and_is_nonnegative(rng):
     printed_negative = False
     for _ in range(50):
@@ -258,6 +281,7 @@ def test_bregman_matches_definition_and_is_nonnegative(rng):
     assert bregman_divergence(theta, 1.001 * theta) > 0.0
 
 
+@pytest.mark.kernel
 def test_bregman_infinite_outside_consistent_set():
     theta, bad = cube_theta(), cube_theta()
     bad[0] = -0.1
@@ -265,6 +289,7 @@ def test_bregman_infinite_outside_consistent_set():
     assert bregman_divergence(theta, bad) == np.inf
 
 
+@pytest.mark.kernel
 def test_bregman_derivative_along_natural_law(rng):
     """d/dt D(theta_hat || theta) = theta_hat_dot^T g(theta_hat)(theta_hat - theta) = gamma b.(theta_hat - theta)."""
     for _ in range(5):
@@ -283,6 +308,7 @@ def test_bregman_derivative_along_natural_law(rng):
 LO6, HI6, EPS6 = np.full(6, 0.2), np.ones(6), np.full(6, 0.05)
 
 
+@pytest.mark.kernel
 def test_project_box_diag_identity_inside_and_inward(rng):
     for _ in range(20):
         tau = rng.normal(size=6)
@@ -294,6 +320,7 @@ def test_project_box_diag_identity_inside_and_inward(rng):
         np.testing.assert_array_equal(project_box_diag(q_out, inward, LO6, HI6, EPS6), inward)
 
 
+@pytest.mark.kernel
 def test_project_box_diag_layer_and_outer_edge():
     q = np.array([1.025, 1.05, 1.2, 0.175, 0.15, 0.5])
     tau = np.array([2.0, 2.0, 2.0, -2.0, -2.0, 3.0])
@@ -304,6 +331,7 @@ def test_project_box_diag_layer_and_outer_edge():
     np.testing.assert_allclose(project_box_diag(HI6 + 1e-12, tau1, LO6, HI6, EPS6), tau1, rtol=1e-9)
 
 
+@pytest.mark.kernel
 def test_project_box_diag_lyapunov_property(rng):
     """For q_true in the box and any diagonal Gamma: q~^T Gamma^-1 Proj(tau) <= q~^T Gamma^-1 tau."""
     for _ in range(500):
@@ -315,6 +343,7 @@ def test_project_box_diag_lyapunov_property(rng):
         assert qt @ (Gi * project_box_diag(q, tau, LO6, HI6, EPS6)) <= qt @ (Gi * tau) + 1e-12
 
 
+@pytest.mark.kernel
 def test_box_step_diag_clips_to_enlarged_box():
     q = np.array([0.5, 1.0, 0.2, 0.5, 0.5, 0.5])
     qdot = np.array([0.0, 1.0, -1.0, 1e9, -1e9, 0.1])
@@ -359,6 +388,7 @@ def layered_case(rng, n_viol):
     return th_hat, lo, hi, eps
 
 
+@pytest.mark.kernel
 def test_project_theta_matches_explicit_gain_formula(rng):
     for n_viol in (1, 1, 2, 3, 5, 10):
         th_hat, lo, hi, eps = layered_case(rng, n_viol)
@@ -368,6 +398,7 @@ def test_project_theta_matches_explicit_gain_formula(rng):
                                    project_theta_ref(th_hat, v, lo, hi, eps, gamma), rtol=1e-9, atol=1e-11)
 
 
+@pytest.mark.kernel
 def test_project_theta_identity_inside_and_inward(rng):
     box = cube_box()
     theta = cube_theta()
@@ -382,6 +413,7 @@ def test_project_theta_identity_inside_and_inward(rng):
         np.testing.assert_array_equal(project_theta(th_hat, v, lo, hi, eps), v)
 
 
+@pytest.mark.kernel
 def test_project_theta_removes_outward_component_on_outer_edge(rng):
     th_hat = random_theta(rng)
     eps = np.full(10, 0.1)
@@ -402,6 +434,7 @@ def test_project_theta_removes_outward_component_on_outer_edge(rng):
         assert project_theta(th_hat, v, lo, hi, eps)[k] == pytest.approx(0.5 * v[k], rel=1e-12)
 
 
+@pytest.mark.kernel
 def test_project_theta_lyapunov_property(rng):
     """theta_true in the box: theta~^T Gamma^-1 Proj(v) <= theta~^T Gamma^-1 v, Gamma^-1 = g(theta_hat)/gamma."""
     worst = -np.inf
@@ -421,6 +454,7 @@ def test_project_theta_lyapunov_property(rng):
 # ----------------------------------------------------------------------------------------
 # Discrete safeguard and stress test
 # ----------------------------------------------------------------------------------------
+@pytest.mark.kernel
 def test_theta_step_full_step_when_inside(rng):
     box = cube_box()
     theta = cube_theta()
@@ -429,6 +463,7 @@ def test_theta_step_full_step_when_inside(rng):
                                   spd_geodesic_step(theta, v, 1e-3))
 
 
+@pytest.mark.kernel
 def test_theta_step_corrects_small_overshoot_along_metric_direction(rng):
     for k in range(10):
         theta = random_theta(rng)
@@ -451,6 +486,7 @@ def test_theta_step_corrects_small_overshoot_along_metric_direction(rng):
         assert is_physically_consistent(out)
 
 
+@pytest.mark.kernel
 def test_theta_step_large_overshoot_shortens_the_step(rng):
     box = cube_box()
     theta = cube_theta()
@@ -463,6 +499,7 @@ def test_theta_step_large_overshoot_shortens_the_step(rng):
         assert 0.0 < np.linalg.norm(out - theta) < np.linalg.norm(full - theta)
 
 
+@pytest.mark.kernel
 def test_theta_step_holds_a_constraint_without_freezing_adaptation(rng):
     """Persistent outward push on m and h_z at dt = 1e-3: the plain 'project + geodesic step'
     creeps out of the enlarged box (second-order curvature), theta_step stays on the faces and
@@ -487,6 +524,7 @@ def test_theta_step_holds_a_constraint_without_freezing_adaptation(rng):
     assert min(ratios) > 0.95
 
 
+@pytest.mark.kernel
 def test_theta_step_from_outside_does_not_go_further_out(rng):
     box = cube_box()
     theta = cube_theta()
@@ -500,6 +538,7 @@ def test_theta_step_from_outside_does_not_go_further_out(rng):
         assert is_physically_consistent(out)
 
 
+@pytest.mark.slow
 def test_random_walk_stays_in_enlarged_box_and_consistent(rng):
     """10^4 steps of natural velocity -> projection -> guarded geodesic step with large random
     gains, gradients and time steps; plus the diagonal law for efficiencies."""
@@ -532,6 +571,7 @@ def test_random_walk_stays_in_enlarged_box_and_consistent(rng):
 # ----------------------------------------------------------------------------------------
 # ParameterBox
 # ----------------------------------------------------------------------------------------
+@pytest.mark.kernel
 def test_parameter_box_validation():
     ok = dict(lo=np.zeros(3), hi=np.ones(3), eps=0.1)
     box = ParameterBox(**ok)
@@ -555,9 +595,220 @@ def test_parameter_box_validation():
             ParameterBox(**kwargs)
 
 
+@pytest.mark.kernel
 def test_parameter_box_contains():
     box = ParameterBox(np.zeros(2), np.ones(2), np.array([0.1, 0.2]))
     assert box.contains([0.5, 0.5]) and box.contains([0.5, 0.5], enlarged=False)
     assert box.contains([1.05, -0.15]) and not box.contains([1.05, -0.15], enlarged=False)
     assert not box.contains([1.11, 0.5]) and not box.contains([0.5, -0.21])
     assert not box.contains([0.5, 0.5, 0.5])
+
+
+# ----------------------------------------------------------------------------------------
+# The allocation-free kernels and their declared scratch
+# ----------------------------------------------------------------------------------------
+#: Entries past a kernel's declared scratch, filled with a sentinel the kernel must not touch.
+GUARD = 16
+SENTINEL = -7.25e77
+
+
+def run_in_scratch(kernel, args: tuple, size: int, fill: float) -> np.ndarray:
+    """``kernel(*args, work)`` with ``work`` exactly ``size`` entries of ``fill``, a view of a
+    buffer whose tail beyond ``size`` holds the sentinel; returns that buffer (to check the tail)."""
+    buf = np.full(size + GUARD, fill)
+    buf[size:] = SENTINEL
+    kernel(*args, buf[:size])
+    return buf
+
+
+def assert_scratch_only(kernel, make_args, size: int, outputs) -> None:
+    """The kernel reads only what it wrote in its declared scratch and writes nothing past it:
+    its outputs (``outputs(args)``, arrays) are bit for bit the same whatever the scratch held
+    before (NaN or huge numbers), and the guard beyond the declared size is untouched."""
+    results = []
+    for fill in (np.nan, 1e300, -3.0):
+        args = make_args()
+        buf = run_in_scratch(kernel, args, size, fill)
+        assert np.all(buf[size:] == SENTINEL), f"{kernel}: wrote past its declared scratch of {size}"
+        results.append([np.array(o, copy=True) for o in outputs(args)])
+    for other in results[1:]:
+        for a, b in zip(results[0], other):
+            assert np.array_equal(a, b, equal_nan=True), f"{kernel}: depends on the scratch's previous content"
+
+
+def _checked_views() -> bool:
+    import numba
+
+    from coopmanip_env.compiled.views import CHECKED
+
+    return bool(CHECKED or numba.config.DISABLE_JIT)
+
+
+def edge_box(theta: np.ndarray, rng: np.random.Generator) -> tuple:
+    """A box around theta (10,) whose faces differ per coordinate; theta sits in the boundary
+    layer of a few of them (the projection and the face correction act)."""
+    half = 0.3 * np.abs(theta) + 0.05 + 0.01 * np.arange(10)
+    lo, hi = theta - half, theta + half
+    eps = 0.1 * half
+    hi[0] = theta[0] - 0.5 * eps[0]   # m in the upper layer
+    lo[3] = theta[3] + 0.5 * eps[3]   # h_z in the lower layer
+    return lo, hi, eps
+
+
+@pytest.mark.kernel
+def test_natural_velocity_kernel_uses_only_its_scratch(rng):
+    from coopmanip_env.compiled.control.natural_gradient import NATURAL_VELOCITY_WORK, _natural_velocity_ws
+
+    theta, c = random_theta(rng), rng.normal(size=10)
+    out = np.empty(10)
+    assert_scratch_only(_natural_velocity_ws, lambda: (theta, c, 2.5, out), NATURAL_VELOCITY_WORK, lambda a: [a[3]])
+    # and it is the natural velocity gamma g^-1 c (metric from the trace formula)
+    np.testing.assert_allclose(out, 2.5 * np.linalg.solve(metric_trace(theta), c), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.kernel
+def test_project_theta_kernel_uses_only_its_scratch(rng):
+    from coopmanip_env.compiled.control.projection import PROJECT_THETA_WORK, _project_theta_ws
+
+    theta = random_theta(rng)
+    lo, hi, eps = edge_box(theta, rng)
+    tau = 0.1 * rng.normal(size=10)
+    tau[0], tau[3] = 1.0, -1.0  # outward on both held faces
+    v = np.empty(10)
+    assert_scratch_only(_project_theta_ws, lambda: (theta, tau, lo, hi, eps, v), PROJECT_THETA_WORK, lambda a: [a[5]])
+    # the explicit-gain formula, constraint by constraint in index order (Gamma = g^-1)
+    Gam = np.linalg.inv(metric_trace(theta))
+    ref, corrections = tau.copy(), 0
+    for k in range(10):
+        if theta[k] > hi[k] and ref[k] > 0:
+            c = min(1.0, (theta[k] - hi[k]) / eps[k])
+        elif theta[k] < lo[k] and ref[k] < 0:
+            c = min(1.0, (lo[k] - theta[k]) / eps[k])
+        else:
+            continue
+        ref = ref - c * ref[k] * Gam[:, k] / Gam[k, k]
+        corrections += 1
+    assert corrections >= 1
+    np.testing.assert_allclose(v, ref, rtol=1e-8, atol=1e-12)
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("dt", [1e-3, 5.0])  # the series path and the eigen-factor path
+def test_spd_geodesic_step_kernel_uses_only_its_scratch(rng, dt):
+    from coopmanip_env.compiled.control.geodesic import SPD_GEODESIC_STEP_WORK, _spd_geodesic_step_ws
+
+    theta, theta_dot = random_theta(rng), rng.normal(size=10) * 0.2
+    out = np.empty(10)
+    assert_scratch_only(_spd_geodesic_step_ws, lambda: (theta, theta_dot, dt, out), SPD_GEODESIC_STEP_WORK,
+                        lambda a: [a[3]])
+    np.testing.assert_allclose(out, geodesic_ref(theta, theta_dot, dt), rtol=1e-9, atol=1e-11)
+
+
+@pytest.mark.kernel
+def test_geodesic_factor_kernels_use_only_their_scratch(rng):
+    from coopmanip_env.compiled.control.geodesic import (
+        GEODESIC_EVAL_WORK,
+        GEODESIC_FACTORS_WORK,
+        _geodesic_eval_ws,
+        _geodesic_factors_ws,
+    )
+
+    theta, theta_dot = random_theta(rng), rng.normal(size=10)
+    F, mu, out = np.empty((4, 4)), np.empty(4), np.empty(10)
+    assert_scratch_only(_geodesic_factors_ws, lambda: (theta, theta_dot, F, mu), GEODESIC_FACTORS_WORK, lambda a: [a[2], a[3]])
+    np.testing.assert_allclose(F @ F.T, J_spec(theta), rtol=1e-10, atol=1e-12)  # J(0) = F F^T
+    assert_scratch_only(_geodesic_eval_ws, lambda: (F, mu, 0.7, MAX_LOG_STEP, out), GEODESIC_EVAL_WORK, lambda a: [a[4]])
+    np.testing.assert_allclose(out, geodesic_ref(theta, theta_dot, 0.7), rtol=1e-9, atol=1e-11)
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("case", ["full step", "face correction", "bisection"])
+def test_theta_step_kernel_uses_only_its_scratch(rng, case):
+    from coopmanip_env.compiled.control.geodesic import THETA_STEP_WORK, _theta_step_ws
+
+    theta = random_theta(rng)
+    lo, hi, eps = theta - 1e3, theta + 1e3, np.full(10, 1e3)
+    v = natural_velocity(theta, rng.normal(size=10), 1.0)
+    dt = 0.05
+    full = spd_geodesic_step(theta, v, dt)
+    if case == "face correction":  # the full step overshoots the outer edge of m's layer by half a layer
+        d = full[0] - theta[0]
+        eps[0] = abs(d)
+        if d > 0:
+            hi[0] = theta[0] + 0.5 * d - eps[0]
+        else:
+            lo[0] = theta[0] + 0.5 * d + eps[0]
+    elif case == "bisection":  # a step far beyond the box
+        lo, hi, eps = theta - 0.01, theta + 0.01, np.full(10, 0.001)
+        v = v * 1e3
+    out = np.empty(10)
+    assert_scratch_only(_theta_step_ws, lambda: (theta, v, dt, lo, hi, eps, out), THETA_STEP_WORK, lambda a: [a[6]])
+    np.testing.assert_array_equal(out, theta_step(theta, v, dt, lo, hi, eps))
+    assert np.all(out >= lo - eps) and np.all(out <= hi + eps) and is_physically_consistent(out)
+    if case == "full step":
+        np.testing.assert_array_equal(out, full)
+    elif case == "face correction":
+        assert out[0] in (hi[0] + eps[0], lo[0] - eps[0])
+    else:
+        assert 0.0 < np.linalg.norm(out - theta) < np.linalg.norm(spd_geodesic_step(theta, v, dt) - theta)
+
+
+@pytest.mark.kernel
+def test_well_conditioned_test_reads_J_of_theta(rng):
+    """lambda_min(J) > r tr(J) decided by the factorisation, at both sides of the threshold."""
+    from coopmanip_env.compiled.control.geodesic import WELL_CONDITIONED_WORK, _well_conditioned
+
+    for _ in range(5):
+        theta = random_theta(rng)
+        w = np.linalg.eigvalsh(J_spec(theta))
+        ratio = w[0] / w.sum()
+        for r, expected in ((0.9 * ratio, True), (1.1 * ratio, False)):
+            buf = np.full(WELL_CONDITIONED_WORK + GUARD, np.nan)
+            buf[WELL_CONDITIONED_WORK:] = SENTINEL
+            assert bool(_well_conditioned(theta, r, buf[:WELL_CONDITIONED_WORK])) == expected
+            assert np.all(buf[WELL_CONDITIONED_WORK:] == SENTINEL)
+    assert not _well_conditioned(np.full(10, np.nan), 1e-10, np.empty(WELL_CONDITIONED_WORK))
+
+
+@pytest.mark.kernel
+def test_scratch_layouts_nest_the_callees_scratch():
+    """A kernel's trailing ``nested`` block holds any of its callees' declared scratch."""
+    from coopmanip_env.compiled.control import geodesic as geo
+    from coopmanip_env.compiled.control import natural_gradient as ng
+    from coopmanip_env.compiled.control import projection as pr
+
+    assert ng.NATURAL_VELOCITY_SCRATCH["inverse_metric"].size == ng.INVERSE_METRIC_WORK
+    assert pr.PROJECT_THETA_SCRATCH["inverse_metric"].size == ng.INVERSE_METRIC_WORK
+    callees = [geo.GEODESIC_PREP_SCRATCH, geo.GEODESIC_SERIES_SCRATCH, geo.GEODESIC_EIG_SCRATCH, geo.GEODESIC_EVAL_SCRATCH]
+    for layout in (geo.SPD_GEODESIC_STEP_SCRATCH, geo.THETA_STEP_SCRATCH):
+        nested = layout["nested"]
+        assert nested.stop == layout.size() and all(c.size() <= nested.size for c in callees)
+    assert geo.THETA_STEP_SCRATCH["nested"].size >= geo.WELL_CONDITIONED_WORK
+
+
+@pytest.mark.kernel
+def test_too_short_scratch_raises_index_error_when_checked(rng):
+    """With checked views (plain Python, or COOPMANIP_CHECKED_VIEWS=1) a scratch one entry
+    shorter than the declared layout is refused with IndexError instead of being overrun."""
+    if not _checked_views():
+        pytest.skip("scratch views are unchecked in this mode (the checked runs of tests/test_checked_kernels.py cover it)")
+    from coopmanip_env.compiled.control import geodesic as geo
+    from coopmanip_env.compiled.control import natural_gradient as ng
+    from coopmanip_env.compiled.control import projection as pr
+
+    theta, v = random_theta(rng), rng.normal(size=10)
+    lo, hi, eps = theta - 1.0, theta + 1.0, np.full(10, 0.1)
+    F, mu, out = np.linalg.cholesky(J_spec(theta)), np.ones(4), np.empty(10)
+    cases = [
+        (ng._natural_velocity_ws, (theta, v, 1.0, out), ng.NATURAL_VELOCITY_WORK),
+        (pr._project_theta_ws, (theta, v, lo, hi, eps, out), pr.PROJECT_THETA_WORK),
+        (geo._spd_geodesic_step_ws, (theta, v, 0.01, out), geo.SPD_GEODESIC_STEP_WORK),
+        (geo._theta_step_ws, (theta, v, 0.01, lo, hi, eps, out), geo.THETA_STEP_WORK),
+        (geo._geodesic_factors_ws, (theta, v, F.copy(), mu.copy()), geo.GEODESIC_FACTORS_WORK),
+        (geo._geodesic_eval_ws, (F, mu, 0.1, MAX_LOG_STEP, out), geo.GEODESIC_EVAL_WORK),
+        (geo._well_conditioned, (theta, 1e-10), geo.WELL_CONDITIONED_WORK),
+    ]
+    for kernel, args, size in cases:
+        kernel(*args, np.zeros(size))  # the declared size is enough
+        with pytest.raises(IndexError):
+            kernel(*args, np.zeros(size - 1))

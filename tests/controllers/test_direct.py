@@ -12,14 +12,42 @@ import numpy as np
 import pytest
 
 import coopmanip_env
-from coopmanip_env.compiled.control.natural_gradient import bregman_divergence
+from controllers.adaptation import box_step_diag, natural_velocity, project_box_diag, project_theta, spd_geodesic_step, theta_step
 from controllers.base import Prior, default_prior
-from coopmanip_env.compiled.control.direct import DIVERGENCE_REASONS, G_ADAPT, R_HAT, STATE_DIM, THETA, direct_command, direct_update, direct_wrench
 from controllers.direct import DirectAdaptiveController, DirectAgent, DirectGains
-from coopmanip_env.compiled.control.signals import command_signals
 from coopmanip_env import FaultEvent
-from coopmanip_env.compiled.actuation import grasp_map
-from coopmanip_env.compiled.dynamics import mass_matrix, pseudo_inertia, regressor
+from coopmanip_env.compiled.actuation import Y_r, grasp_map
+from coopmanip_env.compiled.control.direct import (
+    BOUNDS,
+    COMMAND_WORK,
+    DIVERGENCE_REASONS,
+    G_ADAPT,
+    GAINS,
+    R_HAT,
+    RATES_WORK,
+    STATE,
+    STATE_DIM,
+    TEAM_WORK,
+    THETA,
+    UPDATE_WORK,
+    WRENCH_SCRATCH,
+    WRENCH_WORK,
+    _direct_command_ws,
+    _direct_rates_ws,
+    _direct_update_ws,
+    _direct_wrench_ws,
+    direct_command,
+    direct_policy_step,
+    direct_team_step,
+    direct_update,
+    direct_wrench,
+    policy_buffer_layout,
+    policy_layout,
+)
+from coopmanip_env.compiled.control.natural_gradient import bregman_divergence
+from coopmanip_env.compiled.control.signals import command_signals
+from coopmanip_env.compiled.dynamics import mass_matrix, pseudo_inertia, regressor, theta_from_physical
+from coopmanip_env.compiled.rotations import expm_so3, quat_to_rot
 from coopmanip_env.observation import OBS
 
 EARLY_FAULTS = (FaultEvent(10.0, 1, 0.3), FaultEvent(10.0, 3, (0.3, 0.5, 1, 0.3, 0.5, 1)))
@@ -161,6 +189,7 @@ def _lyapunov_run(dt: float, T: float = 10.0):
     return np.array(rows), np.array(other), integral
 
 
+@pytest.mark.slow
 def test_lyapunov_derivative_is_minus_s_K_s():
     """V(t) - V(0) = -int s^T (sum_i K_D,i) s dt, up to a discretisation error of first order in dt."""
     res = {}
@@ -200,6 +229,7 @@ def test_lyapunov_derivative_is_minus_s_K_s():
         ("paper-3", dict(faults=EARLY_FAULTS)),
     ],
 )
+@pytest.mark.slow
 def test_projected_estimates_stay_consistent_and_in_box(scenario, overrides):
     env, ctl, obs = make(scenario, duration=30.0, sensor_noise_std=0.0, **overrides)
     err = []
@@ -232,6 +262,7 @@ def test_projected_estimates_stay_consistent_and_in_box(scenario, overrides):
             assert err[-500:].mean() < 0.05 * err[:50].max()
 
 
+@pytest.mark.slow
 def test_estimates_stay_bounded_with_noise():
     """paper-1 with sensor noise, 30 s: estimates finite, mass share inside its box, tracking error small."""
     env, ctl, obs = make("paper-1", duration=30.0)
@@ -247,6 +278,7 @@ def test_estimates_stay_bounded_with_noise():
 # ------------------------------------------------------------------------------------------
 # (c) The prior, and nothing but the public face
 # ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_prior_different_from_truth():
     prior = default_prior(4, mass=130.0, grasp_margin=0.08)
     env, ctl, obs = make("paper-1", prior=prior, duration=40.0, sensor_noise_std=0.0)
@@ -309,6 +341,7 @@ def test_from_env_rejects_normalized_actions():
 # ------------------------------------------------------------------------------------------
 # (d) Without projection, under saturation
 # ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_no_projection_under_saturation_winds_up():
     """paper-3, fault moved to 10 s: the unprojected law diverges or its estimates run away.
 
@@ -429,3 +462,197 @@ def test_gains_accept_scalars_and_vectors():
     assert DirectAdaptiveController.from_env(env).name == "direct"
     with pytest.raises(ValueError, match="DirectGains"):
         DirectAdaptiveController.from_env(env, gains=dict(k_p=1.0))
+
+
+# ------------------------------------------------------------------------------------------
+# The kernels against the law, block by block (an offset error fails these)
+# ------------------------------------------------------------------------------------------
+#: Entries past a kernel's declared scratch, filled with a sentinel the kernel must not touch.
+GUARD = 16
+SENTINEL = -7.25e77
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    return quat_to_rot(q / np.linalg.norm(q))
+
+
+def random_observation(rng: np.random.Generator) -> np.ndarray:
+    """One agent's observation (OBS_DIM,) with every field set (through OBS) to a distinct value."""
+    o = np.zeros(OBS.size)
+    o[OBS.slices["t"]] = 2.5
+    o[OBS.slices["p"]] = 0.1 * rng.normal(size=3)
+    R = _rotation(rng)
+    o[OBS.slices["R"]] = R.ravel()
+    o[OBS.slices["p_ref"]] = 0.1 * rng.normal(size=3)
+    o[OBS.slices["R_ref"]] = (R @ expm_so3(0.1 * rng.normal(size=3))).ravel()  # a small attitude error
+    for name in ("v", "w", "v_ref", "w_ref", "a_ref", "alpha_ref"):
+        o[OBS.slices[name]] = 0.1 * rng.normal(size=3)
+    o[OBS.slices["u"]] = 30.0 * rng.normal(size=6)
+    return o
+
+
+def kernel_case(rng: np.random.Generator, projection: bool = True) -> dict:
+    """An agent's state, gains and bounds packed through the declared layouts: a distinct value in
+    every gain entry, estimates in the boundary layers of some of their bounds."""
+    theta = 0.25 * theta_from_physical(90.0 + rng.uniform(), 0.05 * rng.normal(size=3), np.diag([21.0, 24.0, 27.0]))
+    r = np.array([0.5, -0.2, 0.1]) + 0.01 * rng.normal(size=3)
+    s = STATE.zeros()
+    STATE.view(s, "theta")[:], STATE.view(s, "r")[:] = theta, r
+    g = GAINS.zeros()
+    for name, value in (("alpha", 0.25), ("k_p", 0.45), ("k_s", 0.55), ("gamma", 40.0), ("k_d", [45, 50, 55, 18, 20, 22]),
+                        ("gamma_r", [4.0, 5.0, 6.0]), ("dead_band", 0.0), ("projection", 1.0 if projection else 0.0),
+                        ("adapt", 1.0), ("divergence_factor", 100.0)):
+        GAINS.view(g, name)[:] = value
+    lo, hi, eps = BOUNDS.zeros(), BOUNDS.zeros(), BOUNDS.zeros()
+    for name, q in (("theta", theta), ("r", r)):
+        n = q.size
+        half = 0.3 * np.abs(q) + 0.05 + 0.01 * np.arange(n)
+        q_lo, q_hi, q_eps = q - half, q + half, 0.1 * half
+        q_hi[0] = q[0] - 0.5 * q_eps[0]  # first coordinate in its upper layer
+        q_lo[n - 1] = q[n - 1] + 0.5 * q_eps[n - 1]  # last coordinate in its lower layer
+        BOUNDS.view(lo, name)[:], BOUNDS.view(hi, name)[:], BOUNDS.view(eps, name)[:] = q_lo, q_hi, q_eps
+    return {"s": s, "g": g, "lo": lo, "hi": hi, "eps": eps, "obs_prev": random_observation(rng), "obs": random_observation(rng)}
+
+
+def wrench_reference(s: np.ndarray, o: np.ndarray, g: np.ndarray) -> tuple:
+    """(F = Y theta^ - K_D s, s, Y) of SPEC 6, from the named blocks."""
+    R, v, w = OBS.get(o, "R"), OBS.get(o, "v"), OBS.get(o, "w")
+    xdot, xr, xddr, _, _ = command_signals(o, GAINS.view(g, "k_p")[0], GAINS.view(g, "k_s")[0])
+    sv = xdot - xr
+    Y = regressor(R, v.copy(), w.copy(), xddr, xr)
+    return Y @ STATE.view(s, "theta") - GAINS.view(g, "k_d") * sv, sv, Y
+
+
+def rates_reference(s: np.ndarray, o: np.ndarray, g: np.ndarray) -> tuple:
+    """(theta^_dot = -gamma g^-1 Y^T s, r^_dot = Gamma_r Y_r(R, F)^T s)."""
+    F, sv, Y = wrench_reference(s, o, g)
+    th_dot = natural_velocity(STATE.view(s, "theta").copy(), -(Y.T @ sv), GAINS.view(g, "gamma")[0])
+    return th_dot, GAINS.view(g, "gamma_r") * (Y_r(OBS.get(o, "R"), F).T @ sv), np.linalg.norm(sv)
+
+
+def guarded(size: int, fill: float) -> np.ndarray:
+    buf = np.full(size + GUARD, fill)
+    buf[size:] = SENTINEL
+    return buf
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("projection", [True, False])
+def test_update_kernel_follows_the_law_block_by_block(projection):
+    rng = np.random.default_rng(21)
+    dt = 0.05
+    for _ in range(3):
+        c = kernel_case(rng, projection)
+        theta, r = STATE.view(c["s"], "theta").copy(), STATE.view(c["s"], "r").copy()
+        tbox = tuple(BOUNDS.view(b, "theta") for b in (c["lo"], c["hi"], c["eps"]))
+        rbox = tuple(BOUNDS.view(b, "r") for b in (c["lo"], c["hi"], c["eps"]))
+        th_dot, r_dot, _ = rates_reference(c["s"], c["obs_prev"], c["g"])
+        if projection:
+            theta_ref = theta_step(theta, project_theta(theta, th_dot, *tbox), dt, *tbox)
+            r_ref = box_step_diag(r, project_box_diag(r, r_dot, *rbox), dt, *rbox)
+        else:
+            theta_ref, r_ref = spd_geodesic_step(theta, th_dot, dt), r + dt * r_dot
+        results = []
+        for fill in (np.nan, 1e300):  # the result must not depend on what the scratch held
+            s = c["s"].copy()
+            buf = guarded(UPDATE_WORK, fill)
+            assert _direct_update_ws(s, c["obs_prev"], c["g"], c["lo"], c["hi"], c["eps"], dt, buf[:UPDATE_WORK]) == 0
+            assert np.all(buf[UPDATE_WORK:] == SENTINEL), "wrote past the declared scratch"
+            results.append(s)
+        np.testing.assert_array_equal(results[0], results[1])
+        s_pub = c["s"].copy()
+        assert direct_update(s_pub, c["obs_prev"], c["g"], c["lo"], c["hi"], c["eps"], dt) == 0
+        np.testing.assert_array_equal(results[0], s_pub)
+        np.testing.assert_allclose(STATE.view(results[0], "theta"), theta_ref, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(STATE.view(results[0], "r"), r_ref, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.kernel
+def test_wrench_rates_and_command_kernels_follow_the_law():
+    rng = np.random.default_rng(22)
+    for _ in range(3):
+        c = kernel_case(rng)
+        s, o, g = c["s"], c["obs"], c["g"]
+        F_ref, s_ref, Y_ref = wrench_reference(s, o, g)
+        for fill in (np.nan, 1e300):
+            buf = guarded(WRENCH_WORK, fill)
+            _direct_wrench_ws(s, o, g, buf[:WRENCH_WORK])
+            assert np.all(buf[WRENCH_WORK:] == SENTINEL), "wrote past the declared scratch"
+            np.testing.assert_allclose(WRENCH_SCRATCH.view(buf, "F"), F_ref, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(WRENCH_SCRATCH.view(buf, "s"), s_ref, rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(WRENCH_SCRATCH.view(buf, "Y"), Y_ref, rtol=1e-12, atol=1e-15)
+            th_dot, r_dot = np.empty(10), np.empty(3)
+            buf = guarded(RATES_WORK, fill)
+            s_norm = _direct_rates_ws(s, o, g, th_dot, r_dot, buf[:RATES_WORK])
+            assert np.all(buf[RATES_WORK:] == SENTINEL), "wrote past the declared scratch"
+            for got, want in zip((th_dot, r_dot, s_norm), rates_reference(s, o, g)):
+                np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+            u = np.empty(6)
+            buf = guarded(COMMAND_WORK, fill)
+            _direct_command_ws(s, o, g, u, buf[:COMMAND_WORK])
+            assert np.all(buf[COMMAND_WORK:] == SENTINEL), "wrote past the declared scratch"
+            np.testing.assert_array_equal(u, direct_command(s, o, g))
+            np.testing.assert_allclose(u, grasp_map(OBS.get(o, "R"), -STATE.view(s, "r")) @ F_ref, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.kernel
+def test_team_and_policy_steps_are_the_agents_kernels():
+    """The team step (and the one-buffer policy step, laid out by policy_buffer_layout) update and
+    command every agent exactly as the per-agent kernels do; a rejected update freezes its agent."""
+    rng = np.random.default_rng(23)
+    n, dt = 3, 0.05
+    cases = [kernel_case(rng, projection=i == 0) for i in range(n)]  # agents 1 and 2 unprojected
+    S = np.stack([c["s"] for c in cases])
+    G, LO, HI, EPS = (np.stack([c[k] for c in cases]) for k in ("g", "lo", "hi", "eps"))
+    GAINS.view(G[2], "gamma")[:] = 1e300  # agent 2: one step far beyond its bounds, rejected
+    obs_prev, obs = np.stack([c["obs_prev"] for c in cases]), np.stack([c["obs"] for c in cases])
+    S_ref = S.copy()
+    codes = [direct_update(S_ref[i], obs_prev[i], G[i], LO[i], HI[i], EPS[i], dt) for i in range(n)]
+    assert codes[0] == codes[1] == 0 and codes[2] != 0
+    u_ref = np.stack([direct_command(S_ref[i], obs[i], G[i]) for i in range(n)])
+    S_team, prev, frozen, u = S.copy(), obs_prev.copy(), np.zeros((n, 2), dtype=np.int64), np.empty((n, 6))
+    assert direct_team_step(S_team, obs, prev, True, 7, G, LO, HI, EPS, dt, frozen, u, np.empty(TEAM_WORK)) == 1
+    np.testing.assert_array_equal(S_team, S_ref)
+    np.testing.assert_array_equal(u, u_ref)
+    np.testing.assert_array_equal(frozen, [[0, 0], [0, 0], [codes[2], 7]])
+    np.testing.assert_array_equal(prev, obs)
+    layout = policy_buffer_layout(n)
+    buf = layout.zeros()
+    for name, value in (("started", 1.0), ("dt", dt), ("S", S), ("obs_prev", obs_prev), ("gains", G), ("lo", LO), ("hi", HI),
+                        ("eps", EPS)):
+        layout.view(buf, name)[...] = value
+    frozen2, u2 = np.zeros((n, 2), dtype=np.int64), np.empty((n, 6))
+    assert direct_policy_step(buf, frozen2, tuple(obs), u2) == 1
+    np.testing.assert_array_equal(layout.view(buf, "S"), S_ref)
+    np.testing.assert_array_equal(u2, u_ref)
+
+
+@pytest.mark.kernel
+def test_policy_layout_is_the_declared_layout_for_any_team():
+    for n in range(1, 9):
+        layout = policy_buffer_layout(n)
+        names = ("S", "obs", "obs_prev", "gains", "lo", "hi", "eps", "work")
+        assert policy_layout(n) == (*(layout[k].offset for k in names), layout.size())
+        assert layout["S"].size == n * STATE.size() and layout["gains"].size == n * GAINS.size()
+
+
+@pytest.mark.kernel
+def test_too_short_scratch_raises_index_error_when_checked():
+    """With checked views a scratch one entry short of the declared layout raises IndexError."""
+    from coopmanip_env.compiled.views import CHECKED
+
+    if not (CHECKED or numba.config.DISABLE_JIT):
+        pytest.skip("scratch views are unchecked in this mode (the checked runs of tests/test_checked_kernels.py cover it)")
+    c = kernel_case(np.random.default_rng(24))
+    s, o, g = c["s"], c["obs"], c["g"]
+    cases = [
+        (lambda w: _direct_update_ws(s.copy(), c["obs_prev"], g, c["lo"], c["hi"], c["eps"], 0.05, w), UPDATE_WORK),
+        (lambda w: _direct_rates_ws(s, o, g, np.empty(10), np.empty(3), w), RATES_WORK),
+        (lambda w: _direct_wrench_ws(s, o, g, w), WRENCH_WORK),
+        (lambda w: _direct_command_ws(s, o, g, np.empty(6), w), COMMAND_WORK),
+    ]
+    for run, size in cases:
+        run(np.zeros(size))
+        with pytest.raises(IndexError):
+            run(np.zeros(size - 1))

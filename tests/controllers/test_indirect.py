@@ -25,16 +25,39 @@ import gymnasium
 import numpy as np
 import pytest
 
-from coopmanip_env.compiled.control.natural_gradient import bregman_divergence
+from controllers.adaptation import box_step_diag, natural_velocity, project_box_diag, project_theta, theta_step
 from controllers.base import default_prior
-from coopmanip_env.compiled.control.indirect import EST, LAM, RHO, THETA, XI, indirect_command, indirect_update
 from controllers.indirect import IndirectAdaptiveController, IndirectGains, Leader
 from controllers.runner import _REASONS, make_controller, simulate, simulate_api
-from coopmanip_env.compiled.actuation import Hbar, grasp_map, rho_from
-from coopmanip_env.compiled.dynamics import PSEUDO_INERTIA_BASIS, coriolis_matrix, mass_matrix, regressor
-from coopmanip_env.env import CoopManipEnv
-from coopmanip_env.scenario import PAPER_FAULT_TIME, FaultEvent, make_scenario
+from coopmanip_env.compiled.actuation import Hbar, Y_rho, grasp_map, rho_from
+from coopmanip_env.compiled.control.indirect import (
+    BOUNDS,
+    COMMAND_WORK,
+    EST,
+    GAINS,
+    LAM,
+    RHO,
+    STATE,
+    TEAM_WORK,
+    THETA,
+    UPDATE_WORK,
+    XI,
+    _indirect_command_ws,
+    _indirect_update_ws,
+    indirect_command,
+    indirect_policy_step,
+    indirect_team_step,
+    indirect_update,
+    policy_buffer_layout,
+    policy_layout,
+)
+from coopmanip_env.compiled.control.natural_gradient import bregman_divergence
+from coopmanip_env.compiled.control.signals import command_signals
+from coopmanip_env.compiled.dynamics import PSEUDO_INERTIA_BASIS, coriolis_matrix, mass_matrix, regressor, theta_from_physical
 from coopmanip_env.compiled.rotations import quat_to_rot
+from coopmanip_env.env import CoopManipEnv
+from coopmanip_env.observation import OBS
+from coopmanip_env.scenario import PAPER_FAULT_TIME, FaultEvent, make_scenario
 
 OFFSET = (0.05, 0.0, 0.0, 0.0, 0.0, 0.05)  # 5 cm and 0.05 rad off the reference at t = 0
 #: initial observer error given to every agent (Theorem 1 holds for any xi_i(0)); sum: 4x this.
@@ -113,6 +136,7 @@ def lyapunov_runs() -> dict:
     return {dt: lyapunov_run(dt, 4.0) for dt in (0.004, 0.002)}
 
 
+@pytest.mark.slow
 def test_lyapunov_function_dissipates_as_proved(lyapunov_runs):
     """V(t) + int_0^t xi~^T K_obs xi~ = V(0) up to discretization error (SPEC 5, eq. (29)).
 
@@ -141,6 +165,7 @@ def test_lyapunov_function_dissipates_as_proved(lyapunov_runs):
     assert np.abs(wrong_excess).max() > 10 * 5e-3 * V0
 
 
+@pytest.mark.slow
 def test_lyapunov_excess_is_first_order_in_dt(lyapunov_runs):
     """Halving dt halves the excess (discretization, not a flaw of the law): measured worst excess
     5.02e-3 at dt = 0.004 s and 2.44e-3 at dt = 0.002 s, ratio 2.06."""
@@ -203,6 +228,7 @@ def _rel(run: dict, key: str, t0: float, t1: float) -> float:
     return float(_window(run, key, t0, t1).sum() / _window(run, "tau", t0, t1).sum())
 
 
+@pytest.mark.slow
 def test_tracking_and_velocity_estimate_converge(convergence_run):
     """From 50 mm / 0.05 rad off and a kicked observer: |p~| and |xi~| fall by large factors.
 
@@ -228,6 +254,7 @@ def test_tracking_and_velocity_estimate_converge(convergence_run):
     assert xi_fault > 2 * xi_after and xi_after < 2 * xi_late, (xi_late, xi_fault, xi_after)
 
 
+@pytest.mark.slow
 def test_predicted_wrench_aggregate(convergence_run):
     """What the observers pin down is the team's wrench-inertia pair, not each lambda^_i.
 
@@ -305,6 +332,7 @@ def paper_replays() -> dict:
     return {name: replay(name) for name in ("paper-1", "paper-2", "paper-3")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper-1", "paper-2", "paper-3"])
 def test_estimates_stay_consistent_in_paper_scenarios(paper_replays, name):
     run = paper_replays[name]
@@ -438,6 +466,7 @@ def test_leader_broadcasts_the_sum_and_honours_its_channel():
 # ----------------------------------------------------------------------------------------
 # 5. Anti-windup
 # ----------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_inertial_estimates_stay_bounded_after_the_fault_under_saturation(paper_replays):
     """paper-3, full length (the compiled runner's run, replayed with full traces): after the fault,
     with saturation active for long stretches, the relative error of every agent's theta^ stays
@@ -490,3 +519,206 @@ def test_observer_is_driven_by_the_produced_wrench():
             step_command = with_command[part] - before[i][part]
             assert np.linalg.norm(step_produced) > 0
             assert np.linalg.norm(step_produced - step_command) > 0.1 * np.linalg.norm(step_produced), part
+
+
+# ----------------------------------------------------------------------------------------
+# 6. The kernels against the law, block by block (an offset error fails these)
+# ----------------------------------------------------------------------------------------
+#: Entries past a kernel's declared scratch, filled with a sentinel the kernel must not touch.
+GUARD = 16
+SENTINEL = -7.25e77
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    return quat_to_rot(q / np.linalg.norm(q))
+
+
+def random_observation(rng: np.random.Generator) -> np.ndarray:
+    """One agent's observation (OBS_DIM,) with every field set (through OBS) to a distinct value."""
+    o = np.zeros(OBS.size)
+    o[OBS.slices["t"]] = 1.25
+    o[OBS.slices["p"]] = 0.1 * rng.normal(size=3)
+    o[OBS.slices["R"]] = _rotation(rng).ravel()
+    o[OBS.slices["p_ref"]] = 0.1 * rng.normal(size=3)
+    o[OBS.slices["R_ref"]] = _rotation(rng).ravel()
+    for name in ("v", "w", "v_ref", "w_ref", "a_ref", "alpha_ref"):
+        o[OBS.slices[name]] = 0.3 * rng.normal(size=3)
+    o[OBS.slices["u"]] = 30.0 * rng.normal(size=6)
+    return o
+
+
+def kernel_case(rng: np.random.Generator) -> dict:
+    """An agent's state, gains and bounds packed through the declared layouts, with a distinct
+    value in every entry of every gain, and estimates that sit in the boundary layers of some
+    of their bounds (so every projection acts somewhere)."""
+    theta = theta_from_physical(90.0 + rng.uniform(), 0.05 * rng.normal(size=3), np.diag([21.0, 24.0, 27.0]))
+    lam = rng.uniform(0.4, 0.95, size=6)
+    rho = rho_from(lam, np.array([0.5, -0.2, 0.1])) + 0.01 * rng.normal(size=9)
+    s = STATE.zeros()
+    for name, value in (("xi", 0.3 * rng.normal(size=6)), ("theta", theta), ("lambda", lam), ("rho", rho)):
+        STATE.view(s, name)[:] = value
+    g = GAINS.zeros()
+    for name, value in (("alpha", 0.3), ("k_p", 0.45), ("k_s", 0.55), ("gamma", 7.0), ("k_obs", [150, 160, 170, 60, 70, 80]),
+                        ("n_gain", np.linspace(1.5, 2.5, 6)), ("t_gain", np.linspace(0.3, 0.8, 6)),
+                        ("upsilon", np.linspace(0.05, 0.13, 9))):
+        GAINS.view(g, name)[:] = value
+    lo, hi, eps = BOUNDS.zeros(), BOUNDS.zeros(), BOUNDS.zeros()
+    for name, q in (("theta", theta), ("lambda", lam), ("rho", rho)):
+        n = q.size
+        half = 0.3 * np.abs(q) + 0.05 + 0.01 * np.arange(n)
+        q_lo, q_hi, q_eps = q - half, q + half, 0.1 * half
+        q_hi[0] = q[0] - 0.5 * q_eps[0]  # first coordinate in its upper layer
+        q_lo[n - 1] = q[n - 1] + 0.5 * q_eps[n - 1]  # last coordinate in its lower layer
+        BOUNDS.view(lo, name)[:], BOUNDS.view(hi, name)[:], BOUNDS.view(eps, name)[:] = q_lo, q_hi, q_eps
+    return {"s": s, "g": g, "lo": lo, "hi": hi, "eps": eps, "obs_prev": random_observation(rng), "obs": random_observation(rng),
+            "xi_sum_prev": 0.5 * rng.normal(size=6)}
+
+
+def update_reference(c: dict, dt: float) -> dict:
+    """The update law of the module docstring of controllers.indirect, in numpy, from the named blocks."""
+    s, g, o = c["s"], c["g"], c["obs_prev"]
+    R, v, w, u = OBS.get(o, "R"), OBS.get(o, "v"), OBS.get(o, "w"), OBS.get(o, "u")
+    xdot = np.concatenate([v, w])
+    xi, theta, lam, rho = (STATE.view(s, k).copy() for k in ("xi", "theta", "lambda", "rho"))
+    alpha, gamma, k_obs = GAINS.view(g, "alpha")[0], GAINS.view(g, "gamma")[0], GAINS.view(g, "k_obs")
+    M, C = mass_matrix(R, theta), coriolis_matrix(R, v, w, theta)
+    rhs = Hbar(R, lam, rho) @ u - C @ xi - k_obs * (xi - alpha * xdot)
+    stiff = dt * np.abs(np.linalg.solve(M, C + np.diag(k_obs))).sum(axis=1).max() > 1.0
+    xi_dot = np.linalg.solve(M + dt * (C + np.diag(k_obs)) if stiff else M, rhs)
+    xi_err = c["xi_sum_prev"] - xdot
+    box = {k: tuple(BOUNDS.view(b, k) for b in (c["lo"], c["hi"], c["eps"])) for k in BOUNDS.names}
+    b = regressor(R, v, w, xi_dot, xi).T @ xi_err
+    theta_new = theta_step(theta, project_theta(theta, natural_velocity(theta, b, gamma), *box["theta"]), dt, *box["theta"])
+    lam_rate = project_box_diag(lam, -GAINS.view(g, "t_gain") * u * xi_err, *box["lambda"])
+    rho_rate = project_box_diag(rho, -GAINS.view(g, "upsilon") * (Y_rho(R, u).T @ xi_err), *box["rho"])
+    return {"xi": xi + dt * xi_dot, "theta": theta_new, "lambda": box_step_diag(lam, lam_rate, dt, *box["lambda"]),
+            "rho": box_step_diag(rho, rho_rate, dt, *box["rho"]), "stiff": stiff}
+
+
+def command_reference(c: dict) -> np.ndarray:
+    """Control law (20): u = Hbar^-1 [C xi + K_obs (xi - alpha xdot) + M (alpha xddot_cmd - N z)]."""
+    s, g, o = c["s"], c["g"], c["obs"]
+    R, v, w = OBS.get(o, "R"), OBS.get(o, "v"), OBS.get(o, "w")
+    xi, theta, lam, rho = (STATE.view(s, k) for k in ("xi", "theta", "lambda", "rho"))
+    alpha = GAINS.view(g, "alpha")[0]
+    xdot, xdot_cmd, xddot_cmd, _, _ = command_signals(o, GAINS.view(g, "k_p")[0], GAINS.view(g, "k_s")[0])
+    z = xi - alpha * xdot_cmd
+    y = (coriolis_matrix(R, v, w, theta) @ xi + GAINS.view(g, "k_obs") * (xi - alpha * xdot)
+         + mass_matrix(R, theta) @ (alpha * xddot_cmd - GAINS.view(g, "n_gain") * z))
+    return np.linalg.solve(Hbar(R, lam, rho), y)
+
+
+def guarded(size: int, fill: float) -> np.ndarray:
+    buf = np.full(size + GUARD, fill)
+    buf[size:] = SENTINEL
+    return buf
+
+
+@pytest.mark.kernel
+@pytest.mark.parametrize("dt", [0.01, 2.0])  # forward Euler observer, and the linearly implicit one
+def test_update_kernel_follows_the_law_block_by_block(dt):
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        c = kernel_case(rng)
+        ref = update_reference(c, dt)
+        assert ref["stiff"] == (dt > 1.0)
+        results = []
+        for fill in (np.nan, 1e300):  # the result must not depend on what the scratch held
+            s = c["s"].copy()
+            buf = guarded(UPDATE_WORK, fill)
+            _indirect_update_ws(s, c["obs_prev"], OBS.get(c["obs_prev"], "u").copy(), c["xi_sum_prev"], c["g"], c["lo"], c["hi"],
+                                c["eps"], dt, buf[:UPDATE_WORK])
+            assert np.all(buf[UPDATE_WORK:] == SENTINEL), "wrote past the declared scratch"
+            results.append(s)
+        np.testing.assert_array_equal(results[0], results[1])
+        s_pub = c["s"].copy()
+        indirect_update(s_pub, c["obs_prev"], OBS.get(c["obs_prev"], "u").copy(), c["xi_sum_prev"], c["g"], c["lo"], c["hi"],
+                        c["eps"], dt)
+        np.testing.assert_array_equal(results[0], s_pub)
+        for name in STATE.names:
+            np.testing.assert_allclose(STATE.view(results[0], name), ref[name], rtol=1e-9, atol=1e-12, err_msg=name)
+
+
+@pytest.mark.kernel
+def test_command_kernel_follows_the_control_law():
+    rng = np.random.default_rng(12)
+    for _ in range(3):
+        c = kernel_case(rng)
+        out = []
+        for fill in (np.nan, 1e300):
+            u = np.empty(6)
+            buf = guarded(COMMAND_WORK, fill)
+            _indirect_command_ws(c["s"], c["obs"], c["g"], u, buf[:COMMAND_WORK])
+            assert np.all(buf[COMMAND_WORK:] == SENTINEL), "wrote past the declared scratch"
+            out.append(u)
+        np.testing.assert_array_equal(out[0], out[1])
+        np.testing.assert_array_equal(out[0], indirect_command(c["s"], c["obs"], c["g"]))
+        np.testing.assert_allclose(out[0], command_reference(c), rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.kernel
+def test_team_and_policy_steps_are_the_agents_kernels():
+    """The team step (and the one-buffer policy step, laid out by policy_buffer_layout) update and
+    command every agent exactly as the per-agent kernels do, and the leader sums the xi_i."""
+    rng = np.random.default_rng(13)
+    n, dt = 3, 0.01
+    cases = [kernel_case(rng) for _ in range(n)]
+    S = np.stack([c["s"] for c in cases])
+    G, LO, HI, EPS = (np.stack([c[k] for c in cases]) for k in ("g", "lo", "hi", "eps"))
+    obs_prev, obs = np.stack([c["obs_prev"] for c in cases]), np.stack([c["obs"] for c in cases])
+    xi_sum = 0.5 * rng.normal(size=6)
+    # per agent
+    S_ref = S.copy()
+    for i in range(n):
+        indirect_update(S_ref[i], obs_prev[i], obs[i][OBS.slices["u"]].copy(), xi_sum, G[i], LO[i], HI[i], EPS[i], dt)
+    u_ref = np.stack([indirect_command(S_ref[i], obs[i], G[i]) for i in range(n)])
+    # team step
+    S_team, prev, xs, msg, bc, u = S.copy(), obs_prev.copy(), xi_sum.copy(), np.empty((n, 6)), np.empty(6), np.empty((n, 6))
+    indirect_team_step(S_team, obs, prev, True, xs, msg, bc, G, LO, HI, EPS, dt, u, np.empty(TEAM_WORK))
+    np.testing.assert_array_equal(S_team, S_ref)
+    np.testing.assert_array_equal(u, u_ref)
+    np.testing.assert_array_equal(prev, obs)
+    np.testing.assert_array_equal(msg, S_ref[:, XI])
+    np.testing.assert_allclose(xs, S_ref[:, XI].sum(axis=0), rtol=1e-15, atol=0)
+    # policy step on one buffer
+    layout = policy_buffer_layout(n)
+    assert policy_layout(n) == (*(layout[k].offset for k in ("S", "obs", "obs_prev", "xi_sum", "messages", "broadcast",
+                                                              "gains", "lo", "hi", "eps", "work")), layout.size())
+    buf = layout.zeros()
+    for name, value in (("started", 1.0), ("dt", dt), ("S", S), ("obs_prev", obs_prev), ("xi_sum", xi_sum), ("gains", G),
+                        ("lo", LO), ("hi", HI), ("eps", EPS)):
+        layout.view(buf, name)[...] = value
+    u2 = np.empty((n, 6))
+    assert indirect_policy_step(buf, tuple(obs), u2) == 0
+    np.testing.assert_array_equal(layout.view(buf, "S"), S_ref)
+    np.testing.assert_array_equal(u2, u_ref)
+    np.testing.assert_array_equal(layout.view(buf, "broadcast"), xs)
+
+
+@pytest.mark.kernel
+def test_policy_layout_is_the_declared_layout_for_any_team():
+    for n in range(1, 9):
+        layout = policy_buffer_layout(n)
+        names = ("S", "obs", "obs_prev", "xi_sum", "messages", "broadcast", "gains", "lo", "hi", "eps", "work")
+        assert policy_layout(n) == (*(layout[k].offset for k in names), layout.size())
+        assert layout["S"].size == n * STATE.size() and layout["lo"].size == n * BOUNDS.size()
+
+
+@pytest.mark.kernel
+def test_too_short_scratch_raises_index_error_when_checked():
+    """With checked views a scratch one entry short of the declared layout raises IndexError."""
+    import numba
+
+    from coopmanip_env.compiled.views import CHECKED
+
+    if not (CHECKED or numba.config.DISABLE_JIT):
+        pytest.skip("scratch views are unchecked in this mode (the checked runs of tests/test_checked_kernels.py cover it)")
+    c = kernel_case(np.random.default_rng(14))
+    u = OBS.get(c["obs_prev"], "u").copy()
+    args = (c["obs_prev"], u, c["xi_sum_prev"], c["g"], c["lo"], c["hi"], c["eps"], 0.01)
+    _indirect_update_ws(c["s"].copy(), *args, np.zeros(UPDATE_WORK))
+    with pytest.raises(IndexError):
+        _indirect_update_ws(c["s"].copy(), *args, np.zeros(UPDATE_WORK - 1))
+    with pytest.raises(IndexError):
+        _indirect_command_ws(c["s"], c["obs"], c["g"], np.empty(6), np.zeros(COMMAND_WORK - 1))

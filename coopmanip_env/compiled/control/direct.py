@@ -192,7 +192,7 @@ def _all_finite(x: np.ndarray) -> bool:
 
 @njit
 def _within(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, f: float) -> bool:
-    """x inside [lo - f (hi - lo), hi + f (hi - lo)] coordinate-wise."""
+    """True iff x lies inside [lo - f (hi - lo), hi + f (hi - lo)] coordinate-wise."""
     for k in range(x.shape[0]):
         width = hi[k] - lo[k]
         if x[k] < lo[k] - f * width or x[k] > hi[k] + f * width:
@@ -210,7 +210,8 @@ def _step_ratio(rate: np.ndarray, dt: float, lo: np.ndarray, hi: np.ndarray, f: 
 
 
 @njit
-def _direct_rates_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, th_dot: np.ndarray, r_dot: np.ndarray, work: np.ndarray) -> float:
+def _direct_rates_ws(s: np.ndarray, obs: np.ndarray, g: np.ndarray, th_dot: np.ndarray, r_dot: np.ndarray,
+                     work: np.ndarray) -> float:
     """:func:`direct_rates` into th_dot (10,), r_dot (3,); returns |s|. work: :data:`RATES_WORK`."""
     wrench = block_vector(work, _RT_WRENCH)
     _direct_wrench_ws(s, obs, g, wrench)

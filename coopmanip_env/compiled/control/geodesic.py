@@ -267,7 +267,7 @@ def _geodesic_eval_ws(F: np.ndarray, mu: np.ndarray, s: float, max_log_step: flo
 
 @njit
 def _geodesic_eval(F: np.ndarray, mu: np.ndarray, s: float, max_log_step: float) -> np.ndarray:
-    """theta (10,) of :func:`_geodesic_eval_ws` (allocating form, for tests and profiling)."""
+    """The theta (10,) of :func:`_geodesic_eval_ws` (allocating form, for tests and profiling)."""
     out = np.empty(THETA_DIM)
     _geodesic_eval_ws(F, mu, s, max_log_step, out, np.empty(GEODESIC_EVAL_WORK))
     return out
@@ -358,7 +358,7 @@ def _spd_geodesic_step_ws(theta: np.ndarray, theta_dot: np.ndarray, dt: float, o
 
 @njit
 def spd_geodesic_step(theta: np.ndarray, theta_dot: np.ndarray, dt: float) -> np.ndarray:
-    """theta (10,) of ``J_next = J^1/2 expm(dt J^-1/2 S J^-1/2) J^1/2``, ``S = J(theta_dot)``.
+    """The theta (10,) of ``J_next = J^1/2 expm(dt J^-1/2 S J^-1/2) J^1/2``, ``S = J(theta_dot)``.
 
     ``theta`` (10,) with J(theta) positive definite (ValueError otherwise), ``theta_dot`` (10,),
     ``dt`` any sign (a negative dt walks the geodesic backwards).

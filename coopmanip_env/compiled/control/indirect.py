@@ -1,4 +1,7 @@
-"""The indirect adaptive controller's law for one agent and for the team (compiled); the shells are in :mod:`controllers.indirect`."""
+"""The indirect adaptive controller's law for one agent and for the team (compiled).
+
+The shells are in :mod:`controllers.indirect` (its module docstring states the law).
+"""
 
 from __future__ import annotations
 
@@ -13,7 +16,6 @@ from coopmanip_env.compiled.actuation import (
 from coopmanip_env.compiled.control.geodesic import THETA_STEP_WORK, _theta_step_ws
 from coopmanip_env.compiled.control.natural_gradient import NATURAL_VELOCITY_WORK, THETA_DIM, _natural_velocity_ws
 from coopmanip_env.compiled.control.projection import PROJECT_THETA_WORK, _project_theta_ws, box_step1, project_diag1
-from coopmanip_env.compiled.control.team_buffer import affine_offset, affine_size, offset_at
 from coopmanip_env.compiled.control.signals import (
     COMMAND_SIGNALS,
     SIG_XDDOT_CMD,
@@ -23,6 +25,7 @@ from coopmanip_env.compiled.control.signals import (
     copy_observation_rows,
     measured_pose_views,
 )
+from coopmanip_env.compiled.control.team_buffer import affine_offset, affine_size, offset_at
 from coopmanip_env.compiled.dynamics import (
     coriolis_matrix,
     coriolis_matrix_into,
@@ -76,7 +79,8 @@ assert EST.stop - EST.start == BOUNDS_DIM and all(STATE[k].size == BOUNDS[k].siz
 # The law of one agent (compiled)
 # ---------------------------------------------------------------------------------------------
 @njit
-def observer_rate(s: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray, xdot: np.ndarray, u: np.ndarray, g: np.ndarray) -> np.ndarray:
+def observer_rate(s: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray, xdot: np.ndarray, u: np.ndarray,
+                  g: np.ndarray) -> np.ndarray:
     """xi_i_dot (6,) of the adaptive observer (6)-(7) for the produced wrench u (6,)."""
     theta = s[THETA]
     xi = s[XI]
@@ -349,8 +353,8 @@ def indirect_team_step(
         raise ValueError("indirect_team_step: inconsistent shapes")
     if started:
         for i in range(n):
-            _indirect_update_ws(row_view(S, i), row_view(obs_prev, i), vector_view(row_view(obs, i), _U, _U_DIM), xi_sum, row_view(G, i),
-                                row_view(LO, i), row_view(HI, i), row_view(EPS, i), dt, work)
+            _indirect_update_ws(row_view(S, i), row_view(obs_prev, i), vector_view(row_view(obs, i), _U, _U_DIM), xi_sum,
+                                row_view(G, i), row_view(LO, i), row_view(HI, i), row_view(EPS, i), dt, work)
         # the leader: xi = sum_i xi_i, summed in agent order (as np.sum over the messages)
         for k in range(6):
             xi_sum[k] = 0.0

@@ -10,7 +10,7 @@ Python side read one declaration.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 from coopmanip_env.compiled.jit import njit_inline
 from coopmanip_env.compiled.layout import Layout
