@@ -34,10 +34,18 @@ SIG_XDDOT_CMD = COMMAND_SIGNALS["xddot_cmd"].offset
 _SL_XDOT, _SL_XDOT_CMD, _SL_XDDOT_CMD, _SL_P_ERROR, _SL_SIGMA_ERROR = (
     COMMAND_SIGNALS[k].slice for k in ("xdot", "xdot_cmd", "xddot_cmd", "p_error", "sigma_error"))
 
+# where the fields of one observation start (OBS), and their slices
 _S = OBS.slices
 _P, _R, _V, _W = _S["p"].start, _S["R"].start, _S["v"].start, _S["w"].start
-_PR, _RR, _VR, _WR, _AR, _ALR = (_S[k].start for k in ("p_ref", "R_ref", "v_ref", "w_ref", "a_ref", "alpha_ref"))
+_P_REF, _R_REF, _V_REF, _W_REF, _A_REF, _ALPHA_REF = (
+    _S[k].start for k in ("p_ref", "R_ref", "v_ref", "w_ref", "a_ref", "alpha_ref"))
 _U = _S["u"].start
+_OBS_P, _OBS_R, _OBS_V, _OBS_W, _OBS_P_REF, _OBS_R_REF, _OBS_V_REF, _OBS_W_REF, _OBS_A_REF, _OBS_ALPHA_REF, _OBS_U = (
+    _S[k] for k in ("p", "R", "v", "w", "p_ref", "R_ref", "v_ref", "w_ref", "a_ref", "alpha_ref", "u"))
+#: The 3-vector and rotation-matrix fields' sizes (R and R_ref are row-major 3x3).
+_VEC3 = _OBS_P.stop - _OBS_P.start
+assert all(_S[k].stop - _S[k].start == _VEC3 for k in ("v", "w", "p_ref", "v_ref", "w_ref", "a_ref", "alpha_ref"))
+assert _OBS_R.stop - _OBS_R.start == _OBS_R_REF.stop - _OBS_R_REF.start == _VEC3 * _VEC3
 
 
 def stack_observations_into(observations: dict, agents: list, out: np.ndarray, who: str) -> np.ndarray:
@@ -97,16 +105,15 @@ def measured_pose_views(o: np.ndarray) -> tuple:
     """(R (3, 3), v (3,), w (3,)) views of one observation (the hot kernels' subset of
     :func:`unpack_observation`; :func:`coopmanip_env.so3.matrix_view` / ``vector_view``, so they
     must not outlive o, e.g. be returned to Python)."""
-    return matrix_view(o, _R, 3, 3), vector_view(o, _V, 3), vector_view(o, _W, 3)
+    return matrix_view(o, _R, _VEC3, _VEC3), vector_view(o, _V, _VEC3), vector_view(o, _W, _VEC3)
 
 
 @njit
 def unpack_observation(o: np.ndarray) -> tuple:
     """(p, R, v, w, p_ref, R_ref, v_ref, w_ref, a_ref, alpha_ref, u) views of one observation."""
     return (
-        o[_P : _P + 3], o[_R : _R + 9].reshape(3, 3), o[_V : _V + 3], o[_W : _W + 3],
-        o[_PR : _PR + 3], o[_RR : _RR + 9].reshape(3, 3), o[_VR : _VR + 3], o[_WR : _WR + 3],
-        o[_AR : _AR + 3], o[_ALR : _ALR + 3], o[_U : _U + 6],
+        o[_OBS_P], o[_OBS_R].reshape((_VEC3, _VEC3)), o[_OBS_V], o[_OBS_W], o[_OBS_P_REF], o[_OBS_R_REF].reshape((_VEC3, _VEC3)),
+        o[_OBS_V_REF], o[_OBS_W_REF], o[_OBS_A_REF], o[_OBS_ALPHA_REF], o[_OBS_U],
     )
 
 
@@ -125,10 +132,10 @@ def command_signals_tuple(o: np.ndarray, k_p: float, k_s: float) -> tuple:
     """:func:`command_signals` as one tuple of scalars (no allocation; the hot-path form), laid
     out as :data:`COMMAND_SIGNALS`: ``xdot (6), xdot_cmd (6), xddot_cmd (6), p~ (3), sigma~ (3)``."""
     p, R, v, w = _vec3(o, _P), _mat9(o, _R), _vec3(o, _V), _vec3(o, _W)
-    w_ref, a_ref, al_ref = _vec3(o, _WR), _vec3(o, _AR), _vec3(o, _ALR)
+    w_ref, a_ref, al_ref = _vec3(o, _W_REF), _vec3(o, _A_REF), _vec3(o, _ALPHA_REF)
     pe0, pe1, pe2, se0, se1, se2, ve0, ve1, ve2, we0, we1, we2 = tracking_errors9(
-        p, R, v, w, _vec3(o, _PR), _mat9(o, _RR), _vec3(o, _VR), w_ref)
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_error9(R, _mat9(o, _RR))  # R~ = R R_ref^T
+        p, R, v, w, _vec3(o, _P_REF), _mat9(o, _R_REF), _vec3(o, _V_REF), w_ref)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_error9(R, _mat9(o, _R_REF))  # R~ = R R_ref^T
     # R~ w_ref and R~ alpha_ref, in the order of mv
     q0 = r00 * w_ref[0] + r01 * w_ref[1] + r02 * w_ref[2]
     q1 = r10 * w_ref[0] + r11 * w_ref[1] + r12 * w_ref[2]
@@ -144,7 +151,8 @@ def command_signals_tuple(o: np.ndarray, k_p: float, k_s: float) -> tuple:
     kh = k_s * 0.5
     return (
         v[0], v[1], v[2], w[0], w[1], w[2],
-        o[_VR] - k_p * pe0, o[_VR + 1] - k_p * pe1, o[_VR + 2] - k_p * pe2, q0 - k_s * se0, q1 - k_s * se1, q2 - k_s * se2,
+        o[_V_REF] - k_p * pe0, o[_V_REF + 1] - k_p * pe1, o[_V_REF + 2] - k_p * pe2,
+        q0 - k_s * se0, q1 - k_s * se1, q2 - k_s * se2,
         a_ref[0] - k_p * ve0, a_ref[1] - k_p * ve1, a_ref[2] - k_p * ve2,
         (c0 + b0) - kh * gw0, (c1 + b1) - kh * gw1, (c2 + b2) - kh * gw2,
         pe0, pe1, pe2, se0, se1, se2,
