@@ -10,8 +10,9 @@ that exposes only the public face.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -80,11 +81,13 @@ class Prior:
         alpha = np.full(n, 1.0 / n) if self.alpha is None else np.asarray(self.alpha, dtype=float)
         if alpha.shape != (n,) or np.any(alpha <= 0) or abs(alpha.sum() - 1.0) > 1e-9:
             raise ValueError(f"Prior.alpha must be {n} positive weights summing to 1, got {self.alpha!r}")
-        for name, val in (("theta", theta), ("theta_lo", lo), ("theta_hi", hi), ("theta_eps", eps), ("grasp", grasp), ("alpha", _vec(alpha, (n,), "alpha"))):
+        for name, val in (("theta", theta), ("theta_lo", lo), ("theta_hi", hi), ("theta_eps", eps), ("grasp", grasp),
+                          ("alpha", _vec(alpha, (n,), "alpha"))):
             object.__setattr__(self, name, val)
 
     @property
     def n_agents(self) -> int:
+        """Number of agents N (rows of ``grasp``)."""
         return self.grasp.shape[0]
 
 
@@ -137,7 +140,7 @@ class ScriptedPolicy(ABC):
         self.prior = prior
 
     @classmethod
-    def from_env(cls, env: Any, prior: Prior | None = None, **kwargs: Any) -> "ScriptedPolicy":
+    def from_env(cls, env: Any, prior: Prior | None = None, **kwargs: Any) -> ScriptedPolicy:
         """Build from an environment's public face only: possible_agents, spaces and dt."""
         agents = list(env.possible_agents)
         for a in agents:
@@ -161,6 +164,17 @@ class ScriptedPolicy(ABC):
     @abstractmethod
     def __call__(self, observations: dict) -> dict:
         """The actions ``{agent: (6,) commanded wrench}`` for the current observations."""
+
+    def compiled_law(self) -> Any:
+        """The policy's :class:`controllers.protocol.CompiledLaw` (its own state and params
+        vectors and the compiled update/command), or None (the default): a policy without one
+        runs on the public-API loop in the runner (:mod:`controllers.runner`)."""
+        return None
+
+    @property
+    def alarm(self) -> str | None:
+        """The controller's own alarm since reset (e.g. estimates that escaped), or None."""
+        return None
 
     def _stack(self, observations: dict) -> np.ndarray:
         try:

@@ -77,22 +77,48 @@ Dead band (option, default off): adaptation is frozen while ``|s| < dead_band`` 
 of the 6-vector, m/s and rad/s mixed, as in the authors' code).
 
 The compiled kernels :func:`direct_update` and :func:`direct_command` are the whole law of one
-agent, pure functions over arrays (callable from other compiled code); :func:`direct_team_step`
-runs them for the whole team in one call (the controller's step and the runner's loop); the
+agent, pure functions over arrays (callable from other compiled code);
+:func:`direct_law_update` and :func:`direct_law_command` run them for the whole team, the
+controller's compiled law (:mod:`controllers.protocol`: its step, and the runner's loop); the
 classes only hold the arrays. :mod:`controllers.nominal` runs the same kernels with adaptation switched off.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from controllers.base import Prior, ScriptedPolicy, TeamMember
-from coopmanip_env.compiled.control.signals import observation_rows, stack_observations_into
-from coopmanip_env.observation import OBS_DIM
-from coopmanip_env.compiled.control.direct import (THETA, R_HAT, STATE_DIM, G_ALPHA, G_KP, G_KS, G_GAMMA, G_KD, G_GR, G_DEAD, G_PROJ, G_ADAPT, G_DIVF, GAINS_DIM, DIVERGENCE_REASONS, direct_wrench, direct_command, direct_rates, direct_update, direct_team_step, policy_layout, direct_policy_step)
+from controllers.base import Prior, TeamMember
+from controllers.protocol import CompiledPolicy
+from coopmanip_env.compiled.control.direct import (
+    DIVERGENCE_REASONS,
+    G_ADAPT,
+    G_ALPHA,
+    G_DEAD,
+    G_DIVF,
+    G_GAMMA,
+    G_GR,
+    G_KD,
+    G_KP,
+    G_KS,
+    G_PROJ,
+    GAINS_DIM,
+    LAW_PARAMS,
+    R_HAT,
+    STATE_DIM,
+    THETA,
+    direct_command,
+    direct_law_command,
+    direct_law_update,
+    direct_rates,
+    direct_team_step,
+    direct_update,
+    direct_wrench,
+    law_state_layout,
+)
 
 __all__ = [
     "DIVERGENCE_REASONS", "GAINS_DIM", "STATE_DIM", "DirectAdaptiveController", "DirectAgent", "DirectGains",
@@ -161,10 +187,12 @@ class DirectGains:
     def __post_init__(self) -> None:
         for name in ("k_p", "k_s", "gamma", "r_eps", "divergence_factor"):
             v = getattr(self, name)
-            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)) or not (np.isfinite(v) and v > 0):
+            if (isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating))
+                    or not (np.isfinite(v) and v > 0)):
                 raise ValueError(f"DirectGains.{name} must be a positive finite number, got {v!r}")
         d = self.dead_band
-        if isinstance(d, (bool, np.bool_)) or not isinstance(d, (int, float, np.integer, np.floating)) or not (np.isfinite(d) and d >= 0):
+        if (isinstance(d, (bool, np.bool_)) or not isinstance(d, (int, float, np.integer, np.floating))
+                or not (np.isfinite(d) and d >= 0)):
             raise ValueError(f"DirectGains.dead_band must be a finite number >= 0 (0 = off), got {d!r}")
         if not isinstance(self.projection, (bool, np.bool_)):
             raise ValueError(f"DirectGains.projection must be True or False, got {self.projection!r}")
@@ -200,16 +228,24 @@ class DirectGains:
 # ---------------------------------------------------------------------------------------------
 # Python shells
 # ---------------------------------------------------------------------------------------------
+def _alarm_text(index: int, code: int, t: float) -> str:
+    """The wording of agent ``index``'s rejected update (code of :data:`DIVERGENCE_REASONS`) at time t [s]."""
+    return (f"agent {index} at t = {t:.3f} s: {DIVERGENCE_REASONS.get(int(code), 'unknown')}; "
+            "adaptation frozen at the last accepted estimate")
+
+
 class DirectAgent(TeamMember):
     """One robot's part of the direct controller: its estimates theta^_i and r^_i.
 
     ``adapt=False`` freezes the estimates at their initial values (the nominal controller).
-    ``state``: optional (13,) float64 array to hold ``s = [theta^_i, r^_i]`` (the controller
-    passes rows of its team array, shared with its compiled team step).
+    ``state``: optional (13,) float64 array to hold ``s = [theta^_i, r^_i]``, and ``alarm``
+    optional (2,) float64 array to hold its alarm (code of the rejected update, 0 while adapting;
+    time [s] of the observation at which it was rejected) (the controller passes views of its
+    law state, shared with its compiled step).
     """
 
     def __init__(self, index: int, prior: Prior, gains: DirectGains, dt: float, adapt: bool = True,
-                 state: np.ndarray | None = None) -> None:
+                 state: np.ndarray | None = None, alarm: np.ndarray | None = None) -> None:
         self.index = index
         self.dt = float(dt)
         alpha = float(prior.alpha[index])
@@ -224,11 +260,12 @@ class DirectAgent(TeamMember):
         self._theta0 = alpha * np.asarray(prior.theta, dtype=float)
         self._r0 = r0.copy()
         self._attach_state(state, STATE_DIM)
+        if alarm is None:
+            alarm = np.zeros(2)
+        elif alarm.shape != (2,) or alarm.dtype != np.float64:
+            raise ValueError("DirectAgent: alarm must be a (2,) float64 array")
+        self._alarm = alarm
         self._obs_prev: np.ndarray | None = None
-        self.diverged = False
-        self.divergence_code = 0
-        self.divergence_time: float | None = None
-        self.divergence_reason: str | None = None
 
     @property
     def theta_hat(self) -> np.ndarray:
@@ -240,14 +277,32 @@ class DirectAgent(TeamMember):
         """View (3,) of the grasp point estimate [m, P coordinates]."""
         return self.s[R_HAT]
 
+    @property
+    def diverged(self) -> bool:
+        """True once an update was rejected (the agent adapts no more until reset)."""
+        return self._alarm[0] != 0.0
+
+    @property
+    def divergence_code(self) -> int:
+        """Code (:data:`DIVERGENCE_REASONS`) of the rejected update, 0 if none."""
+        return int(self._alarm[0])
+
+    @property
+    def divergence_time(self) -> float | None:
+        """Time [s] of the observation at which the update was rejected, or None."""
+        return float(self._alarm[1]) if self.diverged else None
+
+    @property
+    def divergence_reason(self) -> str | None:
+        """Who, when and why, or None."""
+        return _alarm_text(self.index, self.divergence_code, self._alarm[1]) if self.diverged else None
+
     def reset(self, obs: np.ndarray | None = None) -> None:
+        """Estimates back to the prior (alpha_i theta0, r0_i); no previous observation, no alarm."""
         self._s[THETA] = self._theta0
         self._s[R_HAT] = self._r0
         self._obs_prev = None
-        self.diverged = False
-        self.divergence_code = 0
-        self.divergence_time = None
-        self.divergence_reason = None
+        self._alarm[:] = 0.0
 
     def update(self, obs: np.ndarray) -> int:
         """Advance the estimates to the time of ``obs``; returns the kernel's code (0 = fine)."""
@@ -255,101 +310,89 @@ class DirectAgent(TeamMember):
         if self._obs_prev is not None and self.adapt and not self.diverged:
             code = direct_update(self.s, self._obs_prev, self.gains, self.lo, self.hi, self.eps, self.dt)
             if code != 0:
-                self._record_divergence(code, float(obs[0]))
+                self._alarm[0] = code
+                self._alarm[1] = float(obs[0])
         self._obs_prev = np.array(obs, dtype=np.float64)
         return code
-
-    def _record_divergence(self, code: int, t: float) -> None:
-        self.diverged = True
-        self.divergence_code = code
-        self.divergence_time = t
-        self.divergence_reason = (
-            f"agent {self.index} at t = {self.divergence_time:.3f} s: {DIVERGENCE_REASONS.get(code, 'unknown')}; "
-            f"adaptation frozen at the last accepted estimate (m^ = {self._s[0]:.4g} kg, r^ = {np.round(self._s[R_HAT], 4).tolist()} m)"
-        )
 
     def command(self, obs: np.ndarray) -> np.ndarray:
         """The commanded wrench at the grasp point."""
         return direct_command(self.s, obs, self.gains)
 
 
-class DirectAdaptiveController(ScriptedPolicy):
+class DirectAdaptiveController(CompiledPolicy):
     """The direct adaptive baseline of ref. [8] (SPEC 6) over the PettingZoo dicts.
 
     ``name`` is ``"direct"`` with projection (default) and ``"direct-noproj"`` without.
-    ``diverged`` / ``divergence_reason``: set if any agent's update was rejected (see the module
-    docstring); the agents' estimates are ``team[i].theta_hat`` and ``team[i].r_hat``.
+    ``diverged`` / ``divergence_reason`` (= ``alarm``): set if any agent's update was rejected
+    (see the module docstring); the agents' estimates are ``team[i].theta_hat`` and
+    ``team[i].r_hat``. Its compiled law (:mod:`controllers.protocol`) is
+    :func:`direct_law_update` and :func:`direct_law_command`; one call is one compiled step of
+    that law, the very functions the runner's compiled loop calls. Every array of the
+    controller is a view of its law state (layout :func:`law_state_layout`).
     """
 
     name = "direct"
     _adapt = True
+    law_kernels = (direct_law_update, direct_law_command)
+    alarm_reasons = DIVERGENCE_REASONS
 
     def __init__(self, agents: Sequence[str], dt: float, prior: Prior, gains: DirectGains | None = None) -> None:
-        super().__init__(agents, dt, prior)
         if gains is not None and not isinstance(gains, DirectGains):
             raise ValueError(f"gains must be a DirectGains, got {type(gains).__name__}")
         self.gains = gains if gains is not None else DirectGains()
         if self._adapt:
             self.name = "direct" if self.gains.projection else "direct-noproj"
-        n = len(self.agents)
-        # every float array of the team step is a view of one buffer (layout policy_layout), so
-        # that the compiled step takes four arguments (direct_policy_step)
-        o_s, o_obs, o_prev, o_g, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
-        self._buf = buf = np.zeros(size)
-        buf[1] = self.dt
-        self._S = buf[o_s:o_obs].reshape((n, STATE_DIM))
-        self.team = [DirectAgent(i, prior, self.gains, self.dt, adapt=self._adapt, state=self._S[i]) for i in range(n)]
-        self._G = buf[o_g:o_lo].reshape((n, GAINS_DIM))
-        self._LO = buf[o_lo:o_hi].reshape((n, STATE_DIM))
-        self._HI = buf[o_hi:o_eps].reshape((n, STATE_DIM))
-        self._EPS = buf[o_eps:o_work].reshape((n, STATE_DIM))
+        super().__init__(agents, dt, prior)
+
+    def _layouts(self, n: int) -> tuple:
+        return law_state_layout(n), LAW_PARAMS
+
+    def _bind(self) -> None:
+        rows = self.agent_states()
+        alarms = self.state_layout.view(self._state, "alarm")
+        self.team = [DirectAgent(i, self.prior, self.gains, self.dt, adapt=self._adapt, state=rows[i], alarm=alarms[i])
+                     for i in range(len(self.agents))]
+        self._obs_prev = self.state_layout.view(self._state, "obs_prev")
+
+    def _init_params(self, params: np.ndarray) -> None:
+        LAW_PARAMS.view(params, "dt")[:] = self.dt
         for i, a in enumerate(self.team):
-            self._G[i], self._LO[i], self._HI[i], self._EPS[i] = a.gains, a.lo, a.hi, a.eps
-        self._obs = buf[o_obs:o_prev].reshape((n, OBS_DIM))
-        self._obs_prev = buf[o_prev:o_g].reshape((n, OBS_DIM))
-        self._frozen = np.zeros((n, 2), dtype=np.int64)
-        self._started = False
-        self._work = buf[o_work:size]
+            for name, value in (("gains", a.gains), ("lo", a.lo), ("hi", a.hi), ("eps", a.eps)):
+                LAW_PARAMS.view(params, name, agent=i)[:] = value
+
+    def _init_args(self) -> dict:
+        return {**super()._init_args(), "gains": self.gains}
+
+    def _reset_state(self, state: np.ndarray, obs: np.ndarray) -> None:
+        for agent, o in zip(self.team, obs, strict=True):
+            agent.reset(o)
+
+    def _restored(self) -> None:
+        if self._calls > 0:
+            self._point_agents_at_obs_prev()
+
+    def _first_step_taken(self) -> None:
+        self._point_agents_at_obs_prev()
+
+    def _point_agents_at_obs_prev(self) -> None:
+        for agent, o in zip(self.team, self._obs_prev, strict=True):
+            agent._obs_prev = o  # a row of the law state, kept current by every step
 
     @property
     def diverged(self) -> bool:
+        """True once some agent's update was rejected."""
         return any(a.diverged for a in self.team)
 
     @property
-    def divergence_reason(self) -> str | None:
-        """The reason of the first agent (in time) whose estimates diverged, or None."""
+    def alarm(self) -> str | None:
+        """The rejected update of the first agent (in time, then index), or None."""
         bad = [a for a in self.team if a.diverged]
         if not bad:
             return None
         return min(bad, key=lambda a: (a.divergence_time, a.index)).divergence_reason
 
-    def reset(self, observations: dict, infos: dict | None = None) -> None:
-        obs = self._stack(observations)
-        for agent, o in zip(self.team, obs):
-            agent.reset(o)
-        self._frozen[:] = 0
-        self._started = False
-        self._buf[0] = 0.0
-
-    def __call__(self, observations: dict) -> dict:
-        """One compiled :func:`direct_policy_step` (every agent's update and command); the agents'
-        divergence records are filled in when an update is rejected."""
-        u = np.empty((len(self.team), 6))
-        rows = observation_rows(observations, self.agents, type(self).__name__)
-        new = -1 if rows is None else direct_policy_step(self._buf, self._frozen, rows, u)
-        if new < 0:
-            # not float64 arrays (converted here) or a bad shape (the error names the agent)
-            stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
-            new = direct_team_step(self._S, self._obs, self._obs_prev, self._started, 0, self._G, self._LO, self._HI,
-                                   self._EPS, self.dt, self._frozen, u, self._work)
-            self._buf[0] = 1.0
-        obs = self._obs
-        if new:
-            for i, agent in enumerate(self.team):
-                if self._frozen[i, 0] != 0 and not agent.diverged:
-                    agent._record_divergence(int(self._frozen[i, 0]), float(obs[i, 0]))
-        if not self._started:
-            self._started = True
-            for agent, o in zip(self.team, self._obs_prev):
-                agent._obs_prev = o  # a row of the team's buffer, kept current by every step
-        return dict(zip(self.agents, u))
+    @property
+    def divergence_reason(self) -> str | None:
+        """:attr:`alarm`."""
+        return self.alarm

@@ -33,22 +33,47 @@ Agent i, at each control step k (period dt), from its own observation:
    with ``z_i = xi_i - alpha_i xdot_cmd``.
 
 The compiled kernels :func:`indirect_update` and :func:`indirect_command` are the whole law for
-one agent; the classes only hold the arrays and pass messages.
+one agent; :func:`indirect_law_update` and :func:`indirect_law_command` run them for the whole
+team with the ideal leader, the controller's compiled law (:mod:`controllers.protocol`: its
+step, and the runner's loop); the classes only hold the arrays and pass messages.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 
-from controllers.base import Prior, ScriptedPolicy, TeamMember
-from coopmanip_env.compiled.control.signals import observation_rows, stack_observations_into
+from controllers.base import Prior, TeamMember
+from controllers.protocol import CompiledLaw, CompiledPolicy
 from coopmanip_env.compiled.actuation import rho_from
+from coopmanip_env.compiled.control.indirect import (
+    _U,
+    G_ALPHA,
+    G_GAMMA,
+    G_KOBS,
+    G_KP,
+    G_KS,
+    G_N,
+    G_T,
+    G_UPS,
+    GAINS_DIM,
+    LAM,
+    LAW_PARAMS,
+    RHO,
+    STATE_DIM,
+    THETA,
+    XI,
+    indirect_command,
+    indirect_law_command,
+    indirect_law_update,
+    indirect_update,
+    law_state_layout,
+)
+from coopmanip_env.compiled.control.signals import stack_observations_into
 from coopmanip_env.observation import OBS
-from coopmanip_env.observation import OBS_DIM
-from coopmanip_env.compiled.control.indirect import (XI, THETA, LAM, RHO, STATE_DIM, G_ALPHA, G_KP, G_KS, G_GAMMA, G_KOBS, G_N, G_T, G_UPS, GAINS_DIM, _U, indirect_update, indirect_command, indirect_team_step, policy_layout, indirect_policy_step)
 
 
 @dataclass(frozen=True)
@@ -80,11 +105,15 @@ class IndirectGains:
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"IndirectGains.{name} must be positive, got {v!r}")
         for name, size in (("k_obs", 6), ("n_gain", 6), ("t_gain", 6), ("upsilon", 9)):
-            arr = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (size,)) if np.ndim(getattr(self, name)) == 0 else np.asarray(getattr(self, name), dtype=float)
+            value = getattr(self, name)
+            arr = np.asarray(value, dtype=float)
+            if arr.ndim == 0:
+                arr = np.broadcast_to(arr, (size,))
             if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-                raise ValueError(f"IndirectGains.{name} must be a positive scalar or {size} positive values, got {getattr(self, name)!r}")
+                raise ValueError(f"IndirectGains.{name} must be a positive scalar or {size} positive values, got {value!r}")
 
     def packed(self, alpha: float) -> np.ndarray:
+        """The (GAINS_DIM,) vector the kernels read, for an agent of weight alpha."""
         g = np.empty(GAINS_DIM)
         g[G_ALPHA] = alpha
         g[G_KP] = self.k_p
@@ -128,6 +157,7 @@ class Leader:
         return self._broadcast.copy()
 
     def broadcast(self, messages: Sequence[np.ndarray]) -> np.ndarray:
+        """Sum the messages (N of (6,)) that the channel lets through; returns the sum (a copy)."""
         if len(messages) != self.n_agents:
             raise ValueError(f"leader expected {self.n_agents} messages, got {len(messages)}")
         msgs = [np.array(m, dtype=float) for m in messages]
@@ -169,21 +199,26 @@ class IndirectAgent(TeamMember):
     # views on the state, named as in the paper
     @property
     def xi(self) -> np.ndarray:
+        """View (6,) of the observer state xi_i."""
         return self._s[XI]
 
     @property
     def theta_hat(self) -> np.ndarray:
+        """View (10,) of the inertial estimate theta^_i."""
         return self._s[THETA]
 
     @property
     def lambda_hat(self) -> np.ndarray:
+        """View (6,) of the efficiency estimate lambda^_i."""
         return self._s[LAM]
 
     @property
     def rho_hat(self) -> np.ndarray:
+        """View (9,) of rho^_i (efficiencies times grasp offset)."""
         return self._s[RHO]
 
     def reset(self, obs: np.ndarray) -> None:
+        """xi_i <- alpha_i xdot (measured), estimates <- the prior; no previous observation."""
         xdot = np.concatenate([obs[OBS.slices["v"]], obs[OBS.slices["w"]]])
         self._s[XI] = self.gains[G_ALPHA] * xdot
         self._s[THETA] = self._theta0
@@ -207,82 +242,84 @@ class IndirectAgent(TeamMember):
         return indirect_command(self._s, obs, self.gains)
 
 
-class IndirectAdaptiveController(ScriptedPolicy):
+class IndirectAdaptiveController(CompiledPolicy):
     """The paper's distributed indirect adaptive controller over the PettingZoo dicts.
 
-    With the ideal leader (``channel=None``) one call is one compiled :func:`indirect_policy_step`
-    (the observation rows copied into the controller's buffer, then :func:`indirect_team_step`:
-    every agent's update, the leader's sum, every agent's command; every array of the
-    controller is a view of that one buffer); with a ``channel`` the
-    agents and the :class:`Leader` exchange their messages in Python, so delays or drops can be
-    modelled. Both run the same kernels; ``team[i].s`` are rows of one (N, 31) array.
+    Its compiled law (:mod:`controllers.protocol`) is :func:`indirect_law_update` (every agent's
+    update with the ideal leader: the leader's sum is the sum of every ``xi_i``) and
+    :func:`indirect_law_command`; with the ideal leader (``channel=None``) one call is one
+    compiled step of that law, the very functions the runner's compiled loop calls. Every array
+    of the controller is a view of its law state (layout :func:`law_state_layout`): ``team[i].s``
+    is agent i's part, ``leader``'s record and ``_xi_sum`` its shared part.
+
+    With a ``channel`` the agents and the :class:`Leader` exchange their messages in Python (same
+    kernels), so delays or drops can be modelled; such a controller has no compiled law
+    (``compiled_law()`` is None: the runner takes the public-API loop).
     """
 
     name = "indirect"
+    law_kernels = (indirect_law_update, indirect_law_command)
+    alarm_reasons: ClassVar[dict[int, str]] = {}
 
-    def __init__(self, agents: Sequence[str], dt: float, prior: Prior, gains: IndirectGains | None = None, channel: Callable | None = None) -> None:
-        super().__init__(agents, dt, prior)
+    def __init__(self, agents: Sequence[str], dt: float, prior: Prior, gains: IndirectGains | None = None,
+                 channel: Callable | None = None) -> None:
         self.gains = gains if gains is not None else IndirectGains()
-        n = len(self.agents)
-        # every array of the team step is a view of one buffer (layout policy_layout), so that the
-        # compiled step takes three arguments (indirect_policy_step)
-        o_s, o_obs, o_prev, o_xi, o_msg, o_bc, o_g, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
-        self._buf = buf = np.zeros(size)
-        buf[1] = self.dt
-        self._S = buf[o_s:o_obs].reshape((n, STATE_DIM))
-        self.team = [IndirectAgent(i, prior, self.gains, self.dt, state=self._S[i]) for i in range(n)]
-        self.leader = Leader(n, channel)
-        self.leader._messages = buf[o_msg:o_bc].reshape((n, 6))
-        self.leader._broadcast = buf[o_bc:o_g]
-        self._xi_sum = buf[o_xi:o_msg]
-        self._G = buf[o_g:o_lo].reshape((n, GAINS_DIM))
-        self._LO = buf[o_lo:o_hi].reshape((n, 25))
-        self._HI = buf[o_hi:o_eps].reshape((n, 25))
-        self._EPS = buf[o_eps:o_work].reshape((n, 25))
-        for i, a in enumerate(self.team):
-            self._G[i], self._LO[i], self._HI[i], self._EPS[i] = a.gains, a.lo, a.hi, a.eps
-        self._obs = buf[o_obs:o_prev].reshape((n, OBS_DIM))
-        self._obs_prev = buf[o_prev:o_xi].reshape((n, OBS_DIM))
-        self._started = False
-        self._work = buf[o_work:size]
+        self._channel = channel
+        super().__init__(agents, dt, prior)
 
-    def reset(self, observations: dict, infos: dict | None = None) -> None:
-        obs = self._stack(observations)
-        for agent, o in zip(self.team, obs):
+    def _layouts(self, n: int) -> tuple:
+        return law_state_layout(n), LAW_PARAMS
+
+    def _bind(self) -> None:
+        n = len(self.agents)
+        lay = self.state_layout
+        rows = self.agent_states()
+        self.team = [IndirectAgent(i, self.prior, self.gains, self.dt, state=rows[i]) for i in range(n)]
+        self.leader = Leader(n, self._channel)
+        self.leader._messages = lay.view(self._state, "messages")
+        self.leader._broadcast = lay.view(self._state, "broadcast")
+        self._xi_sum = lay.view(self._state, "xi_sum")
+        self._obs_prev = lay.view(self._state, "obs_prev")
+
+    def _init_params(self, params: np.ndarray) -> None:
+        LAW_PARAMS.view(params, "dt")[:] = self.dt
+        for i, a in enumerate(self.team):
+            for name, value in (("gains", a.gains), ("lo", a.lo), ("hi", a.hi), ("eps", a.eps)):
+                LAW_PARAMS.view(params, name, agent=i)[:] = value
+
+    def _init_args(self) -> dict:
+        return {**super()._init_args(), "gains": self.gains, "channel": self._channel}
+
+    def _reset_state(self, state: np.ndarray, obs: np.ndarray) -> None:
+        for agent, o in zip(self.team, obs, strict=True):
             agent.reset(o)
-        self._started = False
-        self._buf[0] = 0.0
         self._xi_sum[:] = self.leader.broadcast([a.message() for a in self.team])
 
-    def __call__(self, observations: dict) -> dict:
-        if self.leader.channel is None:
-            u = np.empty((len(self.team), 6))
-            rows = observation_rows(observations, self.agents, type(self).__name__)
-            if rows is None or indirect_policy_step(self._buf, rows, u) != 0:
-                # not float64 arrays (converted here) or a bad shape (the error names the agent)
-                obs = stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
-                leader = self.leader
-                indirect_team_step(self._S, obs, self._obs_prev, self._started, self._xi_sum, leader._messages,
-                                   leader._broadcast, self._G, self._LO, self._HI, self._EPS, self.dt, u, self._work)
-                self._buf[0] = 1.0
-            self.leader._have_messages = True
-            if not self._started:
-                self._started = True
-                self._point_agents_at_obs_prev()
-            return dict(zip(self.agents, u))
+    def _restored(self) -> None:
+        self.leader._have_messages = self._was_reset
+        if self._calls > 0:
+            self._point_agents_at_obs_prev()
+
+    def compiled_law(self) -> CompiledLaw | None:
+        """The law, or None with a user channel (its message passing is Python)."""
+        return super().compiled_law() if self.leader.channel is None else None
+
+    def _python_step(self, observations: dict) -> dict:
         obs = stack_observations_into(observations, self.agents, self._obs, type(self).__name__)
         # a user channel: the per-agent path through the Leader (same kernels); each agent's
-        # previous observation is its row of the team's buffer
-        for agent, o in zip(self.team, obs):
+        # previous observation is its row of the law state
+        for agent, o in zip(self.team, obs, strict=True):
             agent.update(o, self._xi_sum)
         self._xi_sum[:] = self.leader.broadcast([a.message() for a in self.team])
-        out = {name: agent.command(o) for name, agent, o in zip(self.agents, self.team, obs)}
+        out = {name: agent.command(o) for name, agent, o in zip(self.agents, self.team, obs, strict=True)}
         self._obs_prev[:] = obs
-        self._started = True
-        self._buf[0] = 1.0
-        self._point_agents_at_obs_prev()
+        self._count_step(0)
+        self._point_agents_at_obs_prev()  # agent.update pointed them at this call's rows
         return out
 
+    def _first_step_taken(self) -> None:
+        self._point_agents_at_obs_prev()
+
     def _point_agents_at_obs_prev(self) -> None:
-        for agent, o in zip(self.team, self._obs_prev):
-            agent._obs_prev = o  # a row of the team's buffer, kept current by every step
+        for agent, o in zip(self.team, self._obs_prev, strict=True):
+            agent._obs_prev = o  # a row of the law state, kept current by every step

@@ -12,7 +12,7 @@ run is therefore exactly the effect of adaptation.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from controllers.base import Prior
 from controllers.direct import DirectAdaptiveController, DirectGains

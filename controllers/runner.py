@@ -1,57 +1,61 @@
-"""Closed-loop simulation of a scenario with a scripted controller, in one compiled loop.
+"""Closed-loop simulation of a scenario with a scripted controller: compiled when it can be.
 
 :func:`simulate` replays exactly what the public API does (``env.reset(seed)``, then
-``env.step(policy(obs))`` until the episode ends) but runs the plant step and every agent's
-controller kernels inside one numba loop: same arithmetic, same noise stream, same
-termination rules, hence bit-identical results (a test checks this), at a fraction of the cost.
-:func:`simulate_api` is the same run through the public Python API, for checking and for
-controllers that have no compiled loop. :func:`simulate_batch` runs many seeds in one compiled
-call; each run is :func:`_run`, the function :func:`simulate` calls, so a seed's result does not
-depend on the batch it ran in.
+``env.step(policy(obs))`` until the episode ends). For a controller with a compiled law
+(:mod:`controllers.protocol`: the indirect, direct and nominal controllers, or a user's own) it
+runs the law's ``update``/``command`` and the plant step inside one compiled loop
+(:func:`coopmanip_env.compiled.control.closed_loop.law_loop`): same arithmetic, same noise
+stream, same termination rules, hence bit-identical results (a test checks this), at a fraction
+of the cost. Any other :class:`~controllers.base.ScriptedPolicy` (plain Python, or the indirect
+controller with a user ``channel``) runs on the public-API loop, with a one-time
+:class:`ApiLoopWarning` that it is slower. :func:`simulate_api` is always the public-API loop,
+for checking. :func:`simulate_batch` runs many seeds in one compiled call; each run is the
+``episode`` that :func:`simulate` runs, so a seed's result does not depend on its batch.
+
+The controller is given as anything :func:`controllers.registry.make_controller` accepts: a
+name (``"indirect"``, ``"direct"``, ``"direct-noproj"``, ``"nominal"``), ``"package.module:Class"``,
+a ScriptedPolicy subclass, or an instance. An instance is reset and run in place by
+:func:`simulate` / :func:`simulate_api` (afterwards it continues where the run ended: a compiled
+run advances its own state), and copied (``copy.deepcopy``) for every seed of
+:func:`simulate_batch`.
 """
 
 from __future__ import annotations
 
+import copy
+import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from controllers.base import Prior, ScriptedPolicy
-from coopmanip_env.compiled.control.direct import DIVERGENCE_REASONS
-from controllers.direct import DirectAdaptiveController, DirectGains
-from coopmanip_env.compiled.control.direct import THETA as THETA_DIRECT
-from coopmanip_env.compiled.control.indirect import THETA as THETA_INDIRECT
-from controllers.indirect import IndirectAdaptiveController
-from controllers.nominal import NominalController
+from controllers.protocol import CompiledLaw, CompiledPolicy, compiled_law_of
+from controllers.registry import CONTROLLERS, make_controller
 from coopmanip_env._threads import ChunkRunner, thread_count
+from coopmanip_env.compiled.control.closed_loop import law_loop
+from coopmanip_env.compiled.plant import FAULT_DIM, PLANT_STATE, PlantArrays, pack_fault_events
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.metrics import MetricsRecorder, compute_metrics
-from coopmanip_env.observation import OBS
-from coopmanip_env.compiled.plant import pack_faults, pack_params
 from coopmanip_env.scenario import ScenarioConfig, make_scenario
-from coopmanip_env.compiled.control.closed_loop import (KIND_INDIRECT, KIND_DIRECT, _run, _batch)
+from coopmanip_env.simulator import EpisodeArrays, termination_reason
 
-#: termination codes of the compiled loop, and their reasons
-_REASONS = {
-    0: None,
-    1: "non-finite state (the simulation diverged)",
-    2: "position error exceeds max_position_error",
-    3: "speed exceeds max_speed",
-    4: "the controller produced a non-finite command",
-}
+__all__ = ["CONTROLLERS", "ApiLoopWarning", "RunResult", "make_controller", "simulate", "simulate_api", "simulate_batch"]
 
-_U = OBS.slices["u"]
+class ApiLoopWarning(UserWarning):
+    """A controller runs on the public-API loop (no compiled law): correct, but slower."""
 
 
 @dataclass
 class RunResult:
     """Outcome of one closed-loop run: metrics (SPEC 7), divergence and per-step traces.
 
-    traces: ``t`` (T,), ``position_error`` (T,) [m], ``orientation_error`` (T,),
-    ``commanded``/``produced``/``delivered`` (T, N, 6), ``controller_state`` (T, N, S) (each agent's whole state vector ``s``: for the indirect
-    controller [xi, theta^, lambda^, rho^], for the direct one [theta^, r^]), ``theta_hat`` (T, N, 10) (each agent's
-    inertial estimate), ``p_error`` (T, 3) — sample k is the state after step k.
+    traces (sample k is the state after step k): ``t`` (T,), ``position_error`` (T,) [m],
+    ``orientation_error`` (T,), ``commanded``/``produced``/``delivered`` (T, N, 6), and for a
+    controller with a compiled law ``controller_state`` (T, N, A) (the agents' parts of its
+    state, e.g. [xi, theta^, lambda^, rho^] for the indirect controller, [theta^, r^] for the
+    direct one) with one trace per named part (e.g. ``theta_hat`` (T, N, 10)).
     """
 
     scenario: str
@@ -88,198 +92,245 @@ class RunResult:
         }
 
 
-#: Controllers by name: constructor from (env, prior, gains).
-CONTROLLERS = {
-    "indirect": lambda env, prior, gains: IndirectAdaptiveController.from_env(env, prior, gains=gains),
-    "direct": lambda env, prior, gains: DirectAdaptiveController.from_env(env, prior, gains=gains or DirectGains(projection=True)),
-    "direct-noproj": lambda env, prior, gains: DirectAdaptiveController.from_env(env, prior, gains=gains or DirectGains(projection=False)),
-    "nominal": lambda env, prior, gains: NominalController.from_env(env, prior, gains=gains),
-}
+_NOTED: set = set()
 
 
-def make_controller(kind: str, env: Any, prior: Prior | None = None, gains: Any = None) -> ScriptedPolicy:
-    """A controller by name (a key of :data:`CONTROLLERS`) built from the environment's public face."""
-    if kind not in CONTROLLERS:
-        raise ValueError(f"unknown controller {kind!r}; known: {sorted(CONTROLLERS)}")
-    return CONTROLLERS[kind](env, prior, gains)
+def _note_api_loop(policy: ScriptedPolicy, why: str) -> None:
+    """Say once per process and kind of controller that it runs on the (slower) public-API loop."""
+    key = (type(policy), why)
+    if key not in _NOTED:
+        _NOTED.add(key)
+        warnings.warn(f"{type(policy).__name__}: {why}; running on the public-API loop (correct, several times slower "
+                      "than the compiled loop)", ApiLoopWarning, stacklevel=3)
 
 
-def _kind_code(ctrl: ScriptedPolicy) -> int:
-    if isinstance(ctrl, IndirectAdaptiveController):
-        return KIND_INDIRECT
-    if isinstance(ctrl, DirectAdaptiveController):
-        return KIND_DIRECT
-    raise ValueError(f"no compiled loop for {type(ctrl).__name__}; use simulate_api")
+@dataclass
+class _Job:
+    """One run, prepared: the environment after ``reset(seed)``, the controller after its reset."""
+
+    env: CoopManipEnv
+    policy: ScriptedPolicy
+    seed: int
+    obs: dict
+    law: CompiledLaw | None
+    why_api: str | None
 
 
-def _controller_arrays(ctrl: ScriptedPolicy) -> tuple:
-    team = ctrl.team
-    S = np.stack([a.s for a in team])
-    G = np.stack([a.gains for a in team])
-    LO = np.stack([a.lo for a in team])
-    HI = np.stack([a.hi for a in team])
-    EPS = np.stack([a.eps for a in team])
-    return S, G, LO, HI, EPS
-
-
-def _prepare(scenario: ScenarioConfig | str, controller: str, seed: int, prior: Prior | None, gains: Any, overrides: dict) -> dict:
-    """Everything one compiled run needs: env.reset(seed) done, controller built and reset."""
+def _prepare(scenario: ScenarioConfig | str, controller: Any, seed: int, prior: Prior | None, gains: Any, options: dict,
+             overrides: dict) -> _Job:
     env = CoopManipEnv(make_scenario(scenario, **overrides))
-    cfg = env.config
-    if env._traj_params.shape[0] == 0:
-        raise ValueError("the compiled runner needs the built-in Lemniscate trajectory; use simulate_api for others")
-    if cfg.action_mode != "raw":
+    if env.config.action_mode != "raw":
         raise ValueError("scripted controllers need action_mode='raw'")
     obs, infos = env.reset(seed=seed)
-    ctrl = make_controller(controller, env, prior, gains)
-    ctrl.reset(obs, infos)
-    S, G, LO, HI, EPS = _controller_arrays(ctrl)
-    return dict(
-        env=env, cfg=cfg, ctrl=ctrl, kind=_kind_code(ctrl), seed=seed, params=pack_params(cfg), faults=pack_faults(cfg),
-        x=env._x, lam=env._lam, next_fault=env._next_fault, noise=env.noise_sequence(env.max_steps),
-        obs0=np.stack([obs[a] for a in env.possible_agents]), S=S, G=G, LO=LO, HI=HI, EPS=EPS,
-    )
+    policy = make_controller(controller, env, prior, gains, **options)
+    policy.reset(obs, infos)
+    law = compiled_law_of(policy)
+    return _Job(env, policy, int(seed), obs, law, None if law is not None else "no compiled law (compiled_law() is None)")
 
 
-def _theta_slice(ctrl: ScriptedPolicy) -> slice:
-    """Where theta^_i sits in an agent's state vector ``s`` (indirect: after xi; direct: first)."""
-    return THETA_INDIRECT if isinstance(ctrl, IndirectAdaptiveController) else THETA_DIRECT
+def _options(channel: Any) -> dict:
+    return {} if channel is None else {"channel": channel}
 
 
-def _result(job: dict, steps: int, code: int, frozen: np.ndarray, perr: np.ndarray, serr: np.ndarray, cmd: np.ndarray,
-            wrench: np.ndarray, state: np.ndarray) -> RunResult:
-    cfg = job["cfg"]
-    n = cfg.n_agents
-    alarm = None
-    raised = [(int(frozen[i, 1]), i) for i in range(n) if frozen[i, 0] != 0]
-    if raised:
-        k, i = min(raised)
-        alarm = (f"agent {i} at t = {k * cfg.dt:.3f} s: {DIVERGENCE_REASONS.get(int(frozen[i, 0]), 'unknown')}; "
-                 "adaptation frozen at the last accepted estimate")
+def _episode_arrays(job: _Job) -> EpisodeArrays:
+    """The plant's arrays after the environment's reset (copies, advanced by the compiled run), its
+    noise rows (T, 12) and the reset observations (N, OBS_DIM)."""
+    arrays = job.env.simulator.episode_arrays()
+    assert arrays.k0 == 0
+    return arrays
+
+
+def _reason(job: _Job, code: int, position_error: float, plant: PlantArrays) -> str | None:
+    """The simulator's wording of a run's last code (None: ran to the end)."""
+    return termination_reason(code, job.env.config, position_error, PLANT_STATE.view(plant.state, "x"))
+
+
+def _outputs(n_runs: int, n_steps: int, n_agents: int, agent_dim: int) -> dict:
+    lead = (n_runs,) if n_runs else ()
+    return {"perr": np.zeros(lead + (n_steps,)), "serr": np.zeros(lead + (n_steps,)),
+            "cmd": np.zeros(lead + (n_steps, n_agents, 6)), "wrench": np.zeros(lead + (n_steps, 2, n_agents, 6)),
+            "state": np.zeros(lead + (n_steps, n_agents, agent_dim)), "alarm": np.zeros(lead + (2,), dtype=np.int64)}
+
+
+def _compiled_result(job: _Job, law: CompiledLaw, plant: PlantArrays, steps: int, code: int, out: dict) -> RunResult:
+    """The RunResult of a compiled run of ``law`` (``out``: its outputs); tells the policy about the run."""
+    env, policy = job.env, job.policy
+    cfg = env.config
+    alarm = out["alarm"]
+    first = (int(alarm[0]), int(alarm[1])) if alarm[0] != 0 else None
+    calls = steps + 1 if code < 0 else steps  # a refused command: the law was called, the plant not stepped
+    if isinstance(policy, CompiledPolicy):
+        policy.continue_after(calls, first)
+        controller_alarm = policy.alarm
+    else:
+        controller_alarm = None if first is None else law.alarm_text(first[0], first[1] * cfg.dt)
     t = cfg.dt * np.arange(1, steps + 1)
-    traces = {
-        "t": t, "position_error": perr[:steps], "orientation_error": serr[:steps], "commanded": cmd[:steps],
-        "produced": wrench[:steps, 0], "delivered": wrench[:steps, 1], "controller_state": state[:steps],
-        "theta_hat": state[:steps, :, _theta_slice(job["ctrl"])],
-    }
-    metrics = compute_metrics(t, perr[:steps], serr[:steps], wrench[:steps, 1], cfg.dt) if steps else {}
-    return RunResult(cfg.name, job["ctrl"].name, job["seed"], metrics, code != 0, _REASONS[code], steps, traces, alarm)
+    perr, serr, wrench, state = out["perr"][:steps], out["serr"][:steps], out["wrench"][:steps], out["state"][:steps]
+    traces = {"t": t, "position_error": perr, "orientation_error": serr, "commanded": out["cmd"][:steps],
+              "produced": wrench[:, 0], "delivered": wrench[:, 1], "controller_state": state}
+    traces.update(_named_agent_traces(law.state_layout, state))
+    metrics = compute_metrics(t, perr, serr, wrench[:, 1], cfg.dt) if steps else {}
+    last_perr = float(out["perr"][steps - 1]) if steps else 0.0
+    reason = _reason(job, code, last_perr, plant)
+    return RunResult(cfg.name, policy.name, job.seed, metrics, code != 0, reason, steps, traces, controller_alarm)
+
+
+def _named_agent_traces(layout: Any, state: np.ndarray) -> dict:
+    """One trace (T, N, size) per per-agent block of the law's state layout."""
+    out = {}
+    for name in layout.agent_names:
+        blk = layout.agent_block(name)
+        out[name] = state[:, :, blk.offset : blk.stop]
+    return out
+
+
+def _run_compiled(job: _Job, law: CompiledLaw) -> RunResult:
+    plant, noise, obs0, _k0 = _episode_arrays(job)
+    out = _outputs(0, noise.shape[0], obs0.shape[0], law.state_layout.agent_size)
+    steps, code = law_loop(law.update, law.command).episode(
+        plant, noise, obs0, law.state, law.params, law.state_layout.fixed_size,
+        out["perr"], out["serr"], out["cmd"], out["wrench"], out["state"], out["alarm"])
+    return _compiled_result(job, law, plant, int(steps), int(code), out)
+
+
+def _run_api(job: _Job) -> RunResult:
+    """``env.step(policy(obs))`` in a Python loop (the environment and the policy already reset)."""
+    env, policy = job.env, job.policy
+    agents = env.possible_agents
+    law = job.law
+    layout: Any = None
+    agent_states: Any = None
+    if isinstance(policy, CompiledPolicy):
+        layout, agent_states = policy.state_layout, policy.agent_states
+    elif law is not None:
+        layout, agent_states = law.state_layout, lambda: law.agent_states(len(agents))
+    rec = MetricsRecorder(env.dt)
+    produced, states = [], []
+    reason = None
+    steps = 0
+    obs = job.obs
+    while env.agents:
+        actions = policy(obs)
+        bad = next((i for i, a in enumerate(agents) if not np.all(np.isfinite(actions[a]))), None)
+        if bad is not None:  # as the compiled loop: a divergence to report, not an ActionError
+            reason = termination_reason(-1 - bad, env.config, 0.0, env.state())
+            break
+        obs, _rewards, _terms, _truncs, infos = env.step(actions)
+        rec.record(infos)
+        produced.append(np.stack([infos[a]["produced"] for a in agents]))
+        if agent_states is not None:
+            states.append(agent_states().copy())
+        steps += 1
+        reason = infos[agents[0]].get("termination_reason")
+    traces = dict(rec.as_arrays())
+    no_wrench = np.empty((0, len(agents), 6))
+    traces["produced"] = np.stack(produced) if produced else no_wrench
+    if not steps:  # the recorder cannot know the team's size before its first record
+        traces["commanded"] = traces["delivered"] = no_wrench
+    if agent_states is not None:
+        traces["controller_state"] = np.stack(states) if states else np.empty((0, len(agents), layout.agent_size))
+        traces.update(_named_agent_traces(layout, traces["controller_state"]))
+    metrics = rec.metrics() if steps else {}
+    return RunResult(env.config.name, policy.name, job.seed, metrics, reason is not None, reason, steps, traces, policy.alarm)
 
 
 def simulate(
     scenario: ScenarioConfig | str,
-    controller: str = "indirect",
+    controller: Any = "indirect",
     seed: int = 0,
     prior: Prior | None = None,
     gains: Any = None,
+    *,
+    channel: Any = None,
     **overrides: Any,
 ) -> RunResult:
-    """Run one episode in the compiled loop; returns metrics, divergence and traces."""
-    job = _prepare(scenario, controller, seed, prior, gains, overrides)
-    n_steps = job["noise"].shape[0]
-    n = job["cfg"].n_agents
-    perr = np.zeros(n_steps)
-    serr = np.zeros(n_steps)
-    cmd = np.zeros((n_steps, n, 6))
-    wrench = np.zeros((n_steps, 2, n, 6))
-    state = np.zeros((n_steps, n, job["S"].shape[1]))
-    frozen = np.zeros((n, 2), dtype=np.int64)
-    steps, code = _run(
-        job["kind"], job["params"], job["x"], job["lam"], job["next_fault"], *job["faults"], job["noise"], job["obs0"],
-        job["S"], job["G"], job["LO"], job["HI"], job["EPS"], frozen, perr, serr, cmd, wrench, state,
-    )
-    return _result(job, steps, code, frozen, perr, serr, cmd, wrench, state)
+    """Run one episode; returns metrics, divergence and traces.
+
+    ``controller``: see the module docstring; ``prior``, ``gains``, ``channel`` (the indirect
+    controller's message channel): passed to its constructor; ``overrides``: scenario fields
+    (e.g. ``duration=10.0``, ``trajectory=Circle(...)``). Compiled loop if the controller has a
+    compiled law, else the public-API loop (:class:`ApiLoopWarning`, once).
+    """
+    job = _prepare(scenario, controller, seed, prior, gains, _options(channel), overrides)
+    if job.law is None:
+        _note_api_loop(job.policy, job.why_api or "no compiled law")
+        return _run_api(job)
+    return _run_compiled(job, job.law)
 
 
-def _pad_faults(schedules: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stack fault schedules of different lengths; padding events at t = inf never fire."""
-    F = max(len(t) for t, _a, _l in schedules)
-    R = len(schedules)
-    ft = np.full((R, F), np.inf)
-    fa = np.zeros((R, F), dtype=np.int64)
-    fl = np.ones((R, F, 6))
-    for r, (t, a, l) in enumerate(schedules):
-        ft[r, : len(t)] = t
-        fa[r, : len(t)] = a
-        fl[r, : len(t)] = l
-    return ft, fa, fl
+def simulate_api(
+    scenario: ScenarioConfig | str,
+    controller: Any = "indirect",
+    seed: int = 0,
+    prior: Prior | None = None,
+    gains: Any = None,
+    *,
+    channel: Any = None,
+    **overrides: Any,
+) -> RunResult:
+    """The same run as :func:`simulate` through the public API: ``env.step(policy(obs))`` in Python."""
+    return _run_api(_prepare(scenario, controller, seed, prior, gains, _options(channel), overrides))
 
 
 def simulate_batch(
     scenario: ScenarioConfig | str,
-    controller: str = "indirect",
+    controller: Any = "indirect",
     seeds: Sequence[int] = (0,),
     prior: Prior | None = None,
     gains: Any = None,
     parallel: bool | int = False,
+    *,
+    channel: Any = None,
     **overrides: Any,
 ) -> list[RunResult]:
-    """:func:`simulate` for every seed in one compiled call (a loop over the runs inside numba,
-    each run :func:`_run`, the same function ``simulate`` calls): ``[simulate(scenario, controller,
-    seed=s, ...) for s in seeds]``, identical run by run.
+    """:func:`simulate` for every seed, in one compiled call (a loop over the runs inside numba,
+    each run the ``episode`` that ``simulate`` runs): ``[simulate(scenario, controller, seed=s,
+    ...) for s in seeds]``, identical run by run. A controller instance is copied for each seed.
 
     ``parallel=True`` (one thread per CPU) or ``parallel=k`` splits the runs into contiguous
     chunks, one thread each (:class:`coopmanip_env._threads.ChunkRunner`); results are identical.
+    A controller without a compiled law runs seed after seed on the public-API loop.
     Memory: the traces of every run are kept (about 24 MB per 260 s paper run with 4 agents).
     """
     seeds = [int(s) for s in seeds]
     if not seeds:
         return []
-    jobs = [_prepare(scenario, controller, s, prior, gains, overrides) for s in seeds]
+    jobs = [_prepare(scenario, copy.deepcopy(controller) if isinstance(controller, ScriptedPolicy) else controller, s, prior,
+                     gains, _options(channel), overrides) for s in seeds]
+    laws = [j.law for j in jobs if j.law is not None]
+    if len(laws) < len(jobs):
+        _note_api_loop(jobs[0].policy, next(j.why_api for j in jobs if j.law is None) or "no compiled law")
+        return [_run_api(j) for j in jobs]
+    first = laws[0]
+    if any((w.update, w.command, w.state.shape, w.params.shape) != (first.update, first.command, first.state.shape,
+                                                                    first.params.shape) for w in laws):
+        raise ValueError("simulate_batch: every run's controller must have the same compiled law and vector sizes")
+    episodes = [_episode_arrays(j) for j in jobs]
+    plants = [e[0] for e in episodes]
     R = len(jobs)
-    n = jobs[0]["cfg"].n_agents
-    n_steps = jobs[0]["noise"].shape[0]
-    kind = jobs[0]["kind"]
-    stack = {key: np.stack([j[key] for j in jobs]) for key in ("params", "x", "lam", "next_fault", "noise", "obs0", "S", "G", "LO", "HI", "EPS")}
-    ft, fa, fl = _pad_faults([j["faults"] for j in jobs])
-    perr = np.zeros((R, n_steps))
-    serr = np.zeros((R, n_steps))
-    cmd = np.zeros((R, n_steps, n, 6))
-    wrench = np.zeros((R, n_steps, 2, n, 6))
-    state = np.zeros((R, n_steps, n, stack["S"].shape[2]))
-    frozen = np.zeros((R, n, 2), dtype=np.int64)
+    n_steps = episodes[0][1].shape[0]
+    n = episodes[0][2].shape[0]
+    n_faults = max(p.faults.shape[0] for p in plants)
+    faults = np.zeros((R, n_faults, FAULT_DIM))
+    for r, j in enumerate(jobs):
+        faults[r] = pack_fault_events(j.env.config, n_faults)
+    p_params, p_traj, p_state = (np.stack([getattr(p, f) for p in plants]) for f in ("params", "traj", "state"))
+    noise = np.stack([e[1] for e in episodes])
+    obs0 = np.stack([e[2] for e in episodes])
+    states = np.stack([w.state for w in laws])
+    params = np.stack([w.params for w in laws])
+    out = _outputs(R, n_steps, n, first.state_layout.agent_size)
     steps = np.zeros(R, dtype=np.int64)
     codes = np.zeros(R, dtype=np.int64)
-    runner = ChunkRunner(_batch, R, thread_count(parallel))
-    runner(kind, stack["params"], stack["x"], stack["lam"], stack["next_fault"], ft, fa, fl, stack["noise"], stack["obs0"],
-           stack["S"], stack["G"], stack["LO"], stack["HI"], stack["EPS"], frozen, perr, serr, cmd, wrench, state, steps, codes)
-    runner.close()
-    return [_result(j, int(steps[r]), int(codes[r]), frozen[r], perr[r], serr[r], cmd[r], wrench[r], state[r]) for r, j in enumerate(jobs)]
-
-
-def simulate_api(
-    scenario: ScenarioConfig | str,
-    controller: str | ScriptedPolicy = "indirect",
-    seed: int = 0,
-    prior: Prior | None = None,
-    gains: Any = None,
-    **overrides: Any,
-) -> RunResult:
-    """The same run through the public API: ``env.step(policy(obs))`` in a Python loop."""
-    env = CoopManipEnv(make_scenario(scenario, **overrides))
-    obs, infos = env.reset(seed=seed)
-    ctrl = make_controller(controller, env, prior, gains) if isinstance(controller, str) else controller
-    ctrl.reset(obs, infos)
-    rec = MetricsRecorder(env.dt)
-    states = []
-    reason = None
-    steps = 0
-    while env.agents:
-        actions = ctrl(obs)
-        if not all(np.all(np.isfinite(a)) for a in actions.values()):
-            reason = _REASONS[4]  # as the compiled loop: a divergence to report, not an ActionError
-            break
-        obs, rewards, terms, truncs, infos = env.step(actions)
-        rec.record(infos)
-        if hasattr(ctrl, "team"):
-            states.append(np.stack([a.s.copy() for a in ctrl.team]))
-        steps += 1
-        reason = next(iter(infos.values())).get("termination_reason")
-    arrays = rec.as_arrays()
-    traces = dict(arrays)
-    if states:
-        traces["controller_state"] = np.stack(states)
-        traces["theta_hat"] = traces["controller_state"][:, :, _theta_slice(ctrl)]
-    alarm = getattr(ctrl, "divergence_reason", None)
-    metrics = rec.metrics() if steps else {}
-    return RunResult(env.config.name, ctrl.name, seed, metrics, reason is not None, reason, steps, traces, alarm)
+    runner = ChunkRunner(law_loop(first.update, first.command).batch, R, thread_count(parallel))
+    try:
+        runner(p_params, p_traj, faults, p_state, noise, obs0, states, params, first.state_layout.fixed_size, out["perr"],
+               out["serr"], out["cmd"], out["wrench"], out["state"], out["alarm"], steps, codes)
+    finally:
+        runner.close()
+    results = []
+    for r, (j, law) in enumerate(zip(jobs, laws, strict=True)):
+        law.state[:] = states[r]  # the run advanced the copy: the controller continues from there
+        plant = PlantArrays(p_params[r], p_traj[r], faults[r], p_state[r])
+        results.append(_compiled_result(j, law, plant, int(steps[r]), int(codes[r]), {k: v[r] for k, v in out.items()}))
+    return results

@@ -6,9 +6,9 @@ import numpy as np
 
 import coopmanip_env
 from controllers.base import default_prior
-from coopmanip_env.compiled.control.direct import G_ADAPT, direct_command, direct_update
 from controllers.direct import DirectAdaptiveController, DirectGains
 from controllers.nominal import NominalController
+from coopmanip_env.compiled.control.direct import G_ADAPT, direct_command, direct_update
 
 
 def test_nominal_tracks_paper1_with_noise_and_never_adapts():
@@ -52,7 +52,7 @@ def test_nominal_is_the_direct_law_without_adaptation():
     # later steps: the nominal state is frozen, the kernel with G_ADAPT = 0 is a no-op
     while env.agents:
         obs, *_ = env.step(nom(obs))
-    for a, name in zip(nom.team, nom.agents):
+    for a, name in zip(nom.team, nom.agents, strict=True):
         s = a.s.copy()
         assert direct_update(s, obs[name], a.gains, a.lo, a.hi, a.eps, nom.dt) == 0
         np.testing.assert_array_equal(s, a.s)

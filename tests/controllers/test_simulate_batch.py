@@ -29,7 +29,7 @@ def test_batch_equals_simulate_seed_by_seed(controller):
     seeds = [3, 0, 7]
     batch = simulate_batch("paper-3", controller, seeds=seeds, **kw)
     assert [r.seed for r in batch] == seeds
-    for res, seed in zip(batch, seeds):
+    for res, seed in zip(batch, seeds, strict=True):
         _same(res, simulate("paper-3", controller, seed=seed, **kw))
     assert not np.array_equal(batch[0].traces["position_error"], batch[1].traces["position_error"])
 
@@ -38,7 +38,7 @@ def test_batch_reports_divergence_per_run():
     # one run diverges at the first command (no step), the others run: each as simulate reports it
     kw = dict(duration=1.0, initial_twist=(0, 0, 0, 0, 0, 1e160))
     batch = simulate_batch("paper-1", "indirect", seeds=[0, 1], **kw)
-    for res, seed in zip(batch, (0, 1)):
+    for res, seed in zip(batch, (0, 1), strict=True):
         _same(res, simulate("paper-1", "indirect", seed=seed, **kw))
         assert res.diverged and res.steps == 0
     assert simulate_batch("paper-1", "indirect", seeds=[]) == []
@@ -48,5 +48,30 @@ def test_batch_reports_divergence_per_run():
 def test_parallel_batch_equals_serial():
     kw = dict(duration=2.0, faults=FAULTS)
     for a, b in zip(simulate_batch("paper-3", "direct", seeds=[1, 2, 3], **kw),
-                    simulate_batch("paper-3", "direct", seeds=[1, 2, 3], parallel=True, **kw)):
+                    simulate_batch("paper-3", "direct", seeds=[1, 2, 3], parallel=True, **kw), strict=True):
         _same(a, b)
+
+
+def test_controller_alarm_is_the_same_on_every_path():
+    """An absurd adaptation gain: every agent's first update is rejected (the direct controller's
+    alarm), in the compiled loop, the batch and the public-API loop alike."""
+    from controllers.direct import DirectGains
+    from controllers.runner import simulate_api
+
+    kw = dict(gains=DirectGains(projection=False, gamma=1e12), duration=0.5, initial_twist=(0.5, 0, 0, 0, 0, 0.5))
+    fast = simulate("paper-1", "direct-noproj", seed=0, **kw)
+    assert fast.controller_alarm is not None and fast.controller_alarm.startswith("agent 0 at t = 0.010 s: ")
+    assert fast.controller_alarm.endswith("adaptation frozen at the last accepted estimate")
+    _same(simulate_batch("paper-1", "direct-noproj", seeds=[1, 0], **kw)[1], fast)
+    _same(simulate_api("paper-1", "direct-noproj", seed=0, **kw), fast)
+
+
+def test_batch_of_an_instance_runs_copies():
+    from controllers.indirect import IndirectAdaptiveController
+    from coopmanip_env.env import CoopManipEnv
+
+    ctrl = IndirectAdaptiveController.from_env(CoopManipEnv("paper-2"))
+    batch = simulate_batch("paper-2", ctrl, seeds=[4, 5], duration=1.0)
+    assert ctrl.steps == 0  # never reset nor run: each seed ran a copy
+    for res, seed in zip(batch, (4, 5), strict=True):
+        _same(res, simulate("paper-2", "indirect", seed=seed, duration=1.0))

@@ -410,3 +410,99 @@ def direct_policy_step(buf: np.ndarray, frozen: np.ndarray, rows: tuple, u_cmd: 
                            matrix_view(buf, o_eps, n, BOUNDS_DIM), buf[_P_DT], frozen, u_cmd, vector_view(buf, o_work, TEAM_WORK))
     buf[_P_STARTED] = 1.0
     return new
+
+
+# ---------------------------------------------------------------------------------------------
+# The team law as a compiled law (the protocol of controllers.protocol): update, then command
+# ---------------------------------------------------------------------------------------------
+#: One agent's part of the law state: its state s (:data:`STATE`), its blocks named as the
+#: runner's traces name them (theta_hat, r_hat).
+LAW_AGENT_FIELDS = tuple((f"{name}_hat", STATE[name].size) for name in STATE.names)
+
+
+def law_state_layout(n: int) -> Layout:
+    """The law state of :func:`direct_law_update` for a team of n agents: the kernels' scratch,
+    the observations of the last step (n, OBS_DIM), each agent's ``alarm`` (n, 2) (the code of its
+    rejected update, 0 while it adapts, and the time [s] of the observation at which it was
+    rejected: it adapts no more), then per agent its state s (:data:`LAW_AGENT_FIELDS`)."""
+    return Layout(f"direct law state ({n} agents)", [("work", TEAM_WORK), ("obs_prev", (n, OBS_DIM)), ("alarm", (n, 2))],
+                  per_agent=LAW_AGENT_FIELDS)
+
+
+#: The law's constants: the period dt [s], then per agent its packed gains (:data:`GAINS`) and
+#: the bounds lo, hi, eps of its estimates (:data:`BOUNDS`).
+LAW_PARAMS = Layout("direct law parameters", [("dt", 1)],
+                    per_agent=[("gains", GAINS_DIM), ("lo", BOUNDS_DIM), ("hi", BOUNDS_DIM), ("eps", BOUNDS_DIM)])
+
+
+# (base, per agent) of each block's offset in the law state (team_buffer); the agents' parts
+# follow the fixed blocks (Layout): they start at the fixed part's size (affine_size counts only
+# the fixed blocks, Layout.size() being the size for 0 agents)
+_LS_WORK, _LS_OBS_PREV, _LS_ALARM = (affine_offset(law_state_layout, b) for b in ("work", "obs_prev", "alarm"))
+_LS_AGENTS = affine_size(law_state_layout)
+_LP_DT = LAW_PARAMS["dt"].offset
+_LP_AGENT0, _LP_AGENT = LAW_PARAMS.fixed_size, LAW_PARAMS.agent_size
+_LP_GAINS, _LP_LO, _LP_HI, _LP_EPS = (LAW_PARAMS.agent_block(b).offset for b in ("gains", "lo", "hi", "eps"))
+assert law_state_layout(3).agent_size == STATE_DIM
+
+
+@njit
+def _law_offsets(state: np.ndarray, params: np.ndarray, obs: np.ndarray) -> tuple:
+    """(work, obs_prev, alarm, agent 0) offsets in the law state of the team of ``obs``
+    (N, OBS_DIM); ValueError if the sizes do not describe that team."""
+    n = obs.shape[0]
+    o_agents = offset_at(n, _LS_AGENTS)
+    if state.shape[0] != o_agents + n * STATE_DIM or params.shape[0] != _LP_AGENT0 + n * _LP_AGENT or obs.shape[1] != OBS_DIM:
+        raise ValueError("direct law: state, params or obs (N, OBS_DIM) do not describe the same team")
+    return offset_at(n, _LS_WORK), offset_at(n, _LS_OBS_PREV), offset_at(n, _LS_ALARM), o_agents
+
+
+@njit
+def direct_law_update(state: np.ndarray, params: np.ndarray, obs: np.ndarray, k: int) -> int:
+    """Every agent's update at control step k (the module doc's discrete time), for the team.
+
+    state: the law state (:func:`law_state_layout`), advanced in place; params:
+    :data:`LAW_PARAMS`; obs (N, OBS_DIM): the observations of step k. k == 0 (the first call
+    after reset): nothing to integrate yet. An agent whose update is rejected keeps its last
+    accepted estimates and records (code, time of obs) in its alarm row; it adapts no more.
+    Then obs becomes the previous observation. Returns 0, or the code (:data:`DIVERGENCE_REASONS`)
+    of the first update rejected at this step.
+    """
+    n = obs.shape[0]
+    o_work, o_prev, o_alarm, o_agents = _law_offsets(state, params, obs)
+    work = vector_view(state, o_work, TEAM_WORK)
+    first = 0
+    if k > 0:
+        dt = params[_LP_DT]
+        for i in range(n):
+            if state[o_alarm + 2 * i] != 0.0:
+                continue
+            p = _LP_AGENT0 + i * _LP_AGENT
+            code = _direct_update_ws(vector_view(state, o_agents + i * STATE_DIM, STATE_DIM),
+                                     vector_view(state, o_prev + i * OBS_DIM, OBS_DIM), vector_view(params, p + _LP_GAINS, GAINS_DIM),
+                                     vector_view(params, p + _LP_LO, BOUNDS_DIM), vector_view(params, p + _LP_HI, BOUNDS_DIM),
+                                     vector_view(params, p + _LP_EPS, BOUNDS_DIM), dt, work)
+            if code != 0:
+                state[o_alarm + 2 * i] = code
+                state[o_alarm + 2 * i + 1] = obs[i, 0]
+                if first == 0:
+                    first = code
+    for i in range(n):
+        for j in range(OBS_DIM):
+            state[o_prev + i * OBS_DIM + j] = obs[i, j]
+    return first
+
+
+@njit
+def direct_law_command(state: np.ndarray, params: np.ndarray, obs: np.ndarray, u_out: np.ndarray) -> int:
+    """u_out (N, 6) <- every agent's commanded wrench at obs (N, OBS_DIM), from the state
+    :func:`direct_law_update` left. Returns 0 (no alarm)."""
+    n = obs.shape[0]
+    o_work, _o_prev, _o_alarm, o_agents = _law_offsets(state, params, obs)
+    if u_out.shape[0] != n or u_out.shape[1] != 6:
+        raise ValueError("direct_law_command: u_out must be (N, 6)")
+    work = vector_view(state, o_work, TEAM_WORK)
+    for i in range(n):
+        _direct_command_ws(vector_view(state, o_agents + i * STATE_DIM, STATE_DIM), row_view(obs, i),
+                           vector_view(params, _LP_AGENT0 + i * _LP_AGENT + _LP_GAINS, GAINS_DIM), row_view(u_out, i), work)
+    return 0

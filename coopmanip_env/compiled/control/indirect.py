@@ -425,3 +425,107 @@ def indirect_policy_step(buf: np.ndarray, rows: tuple, u_cmd: np.ndarray) -> int
                        vector_view(buf, o_work, TEAM_WORK))
     buf[_P_STARTED] = 1.0
     return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# The team law as a compiled law (the protocol of controllers.protocol): update, then command
+# ---------------------------------------------------------------------------------------------
+#: One agent's part of the law state: its state s (:data:`STATE`), its blocks named as the
+#: runner's traces name them (xi, theta_hat, lambda_hat, rho_hat).
+LAW_AGENT_FIELDS = tuple((name if name == "xi" else f"{name}_hat", STATE[name].size) for name in STATE.names)
+
+
+def law_state_layout(n: int) -> Layout:
+    """The law state of :func:`indirect_law_update` for a team of n agents: the leader's last
+    broadcast ``xi_sum`` (the sum of every xi_i) and its record (``broadcast``, the ``messages``
+    (n, 6) it summed), the kernels' scratch, the observations of the last step (n, OBS_DIM), then
+    per agent its state s (:data:`LAW_AGENT_FIELDS`)."""
+    return Layout(f"indirect law state ({n} agents)", [
+        ("xi_sum", STATE_XI.size), ("broadcast", STATE_XI.size), ("work", TEAM_WORK), ("obs_prev", (n, OBS_DIM)),
+        ("messages", (n, STATE_XI.size)),
+    ], per_agent=LAW_AGENT_FIELDS)
+
+
+#: The law's constants: the period dt [s], then per agent its packed gains (:data:`GAINS`) and
+#: the bounds lo, hi, eps of its estimates (:data:`BOUNDS`).
+LAW_PARAMS = Layout("indirect law parameters", [("dt", 1)],
+                    per_agent=[("gains", GAINS_DIM), ("lo", BOUNDS_DIM), ("hi", BOUNDS_DIM), ("eps", BOUNDS_DIM)])
+
+
+# (base, per agent) of each block's offset in the law state (team_buffer); the agents' parts
+# follow the fixed blocks (Layout): they start at the fixed part's size (affine_size counts only
+# the fixed blocks, Layout.size() being the size for 0 agents)
+_LS_XI_SUM, _LS_BROADCAST, _LS_WORK, _LS_OBS_PREV, _LS_MESSAGES = (
+    affine_offset(law_state_layout, b) for b in ("xi_sum", "broadcast", "work", "obs_prev", "messages"))
+_LS_AGENTS = affine_size(law_state_layout)
+_LP_DT = LAW_PARAMS["dt"].offset
+_LP_AGENT0, _LP_AGENT = LAW_PARAMS.fixed_size, LAW_PARAMS.agent_size
+_LP_GAINS, _LP_LO, _LP_HI, _LP_EPS = (LAW_PARAMS.agent_block(b).offset for b in ("gains", "lo", "hi", "eps"))
+assert law_state_layout(3).agent_size == STATE_DIM
+
+
+@njit
+def _law_offsets(state: np.ndarray, params: np.ndarray, obs: np.ndarray) -> tuple:
+    """(xi_sum, broadcast, work, obs_prev, messages, agent 0) offsets in the law state of the team
+    of ``obs`` (N, OBS_DIM); ValueError if the sizes do not describe that team."""
+    n = obs.shape[0]
+    o_agents = offset_at(n, _LS_AGENTS)
+    if state.shape[0] != o_agents + n * STATE_DIM or params.shape[0] != _LP_AGENT0 + n * _LP_AGENT or obs.shape[1] != OBS_DIM:
+        raise ValueError("indirect law: state, params or obs (N, OBS_DIM) do not describe the same team")
+    return (offset_at(n, _LS_XI_SUM), offset_at(n, _LS_BROADCAST), offset_at(n, _LS_WORK), offset_at(n, _LS_OBS_PREV),
+            offset_at(n, _LS_MESSAGES), o_agents)
+
+
+@njit
+def indirect_law_update(state: np.ndarray, params: np.ndarray, obs: np.ndarray, k: int) -> int:
+    """Steps 1-2 of the module doc for the whole team with the ideal leader, at control step k.
+
+    state: the law state (:func:`law_state_layout`), advanced in place; params:
+    :data:`LAW_PARAMS`; obs (N, OBS_DIM): the observations of step k (their ``u`` field is the
+    wrench each actuator produced over the last period). k == 0 (the first call after reset):
+    nothing to integrate yet. Every agent's update, the leader's sum (in agent order), its record
+    (messages, broadcast), then obs becomes the previous observation. Returns 0 (no alarm).
+    """
+    n = obs.shape[0]
+    o_xi_sum, o_broadcast, o_work, o_prev, o_messages, o_agents = _law_offsets(state, params, obs)
+    xi_sum = vector_view(state, o_xi_sum, STATE_XI.size)
+    work = vector_view(state, o_work, TEAM_WORK)
+    if k > 0:
+        dt = params[_LP_DT]
+        for i in range(n):
+            p = _LP_AGENT0 + i * _LP_AGENT
+            _indirect_update_ws(vector_view(state, o_agents + i * STATE_DIM, STATE_DIM),
+                                vector_view(state, o_prev + i * OBS_DIM, OBS_DIM), vector_view(row_view(obs, i), _U, _U_DIM),
+                                xi_sum, vector_view(params, p + _LP_GAINS, GAINS_DIM), vector_view(params, p + _LP_LO, BOUNDS_DIM),
+                                vector_view(params, p + _LP_HI, BOUNDS_DIM), vector_view(params, p + _LP_EPS, BOUNDS_DIM), dt, work)
+        # the leader: xi = sum_i xi_i, summed in agent order (as np.sum over the messages)
+        for j in range(STATE_XI.size):
+            xi_sum[j] = 0.0
+        for i in range(n):
+            for j in range(STATE_XI.size):
+                xi_sum[j] += state[o_agents + i * STATE_DIM + STATE_XI.offset + j]
+    for i in range(n):
+        for j in range(STATE_XI.size):
+            state[o_messages + STATE_XI.size * i + j] = state[o_agents + i * STATE_DIM + STATE_XI.offset + j]
+    for j in range(STATE_XI.size):
+        state[o_broadcast + j] = xi_sum[j]
+    for i in range(n):
+        for j in range(OBS_DIM):
+            state[o_prev + i * OBS_DIM + j] = obs[i, j]
+    return 0
+
+
+@njit
+def indirect_law_command(state: np.ndarray, params: np.ndarray, obs: np.ndarray, u_out: np.ndarray) -> int:
+    """Step 3 of the module doc for every agent: u_out (N, 6) <- the commanded wrenches at obs
+    (N, OBS_DIM), from the state :func:`indirect_law_update` left. Returns 0 (no alarm)."""
+    n = obs.shape[0]
+    offsets = _law_offsets(state, params, obs)
+    if u_out.shape[0] != n or u_out.shape[1] != 6:
+        raise ValueError("indirect_law_command: u_out must be (N, 6)")
+    work = vector_view(state, offsets[2], TEAM_WORK)
+    o_agents = offsets[5]
+    for i in range(n):
+        _indirect_command_ws(vector_view(state, o_agents + i * STATE_DIM, STATE_DIM), row_view(obs, i),
+                             vector_view(params, _LP_AGENT0 + i * _LP_AGENT + _LP_GAINS, GAINS_DIM), row_view(u_out, i), work)
+    return 0
