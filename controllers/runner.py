@@ -35,7 +35,15 @@ from controllers.protocol import CompiledLaw, CompiledPolicy, compiled_law_of
 from controllers.registry import CONTROLLERS, make_controller
 from coopmanip_env._threads import ChunkRunner, thread_count
 from coopmanip_env.compiled.control.closed_loop import law_loop
-from coopmanip_env.compiled.plant import FAULT_DIM, PLANT_STATE, PlantArrays, pack_fault_events
+from coopmanip_env.compiled.plant import (
+    FAULT_DIM,
+    PLANT_STATE,
+    TERM_NONFINITE,
+    TERM_POSITION,
+    TERM_SPEED,
+    PlantArrays,
+    pack_fault_events,
+)
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.metrics import MetricsRecorder, compute_metrics
 from coopmanip_env.scenario import ScenarioConfig, make_scenario
@@ -68,6 +76,10 @@ class RunResult:
     traces: dict = field(default_factory=dict, repr=False)
     #: the controller's own alarm (direct: an agent's estimates escaped and were frozen)
     controller_alarm: str | None = None
+    #: how the run ended: 0 ran to the end, a plant termination code (``TERM_*`` of
+    #: :mod:`coopmanip_env.compiled.plant`, worded by ``reason``), or -1 - i: agent i's command was
+    #: not finite (that step was refused)
+    code: int = 0
 
     def record(self) -> dict:
         """One tidy record (JSON-friendly) of this run (NaN metrics if no step was taken)."""
@@ -172,7 +184,7 @@ def _compiled_result(job: _Job, law: CompiledLaw, plant: PlantArrays, steps: int
     metrics = compute_metrics(t, perr, serr, wrench[:, 1], cfg.dt) if steps else {}
     last_perr = float(out["perr"][steps - 1]) if steps else 0.0
     reason = _reason(job, code, last_perr, plant)
-    return RunResult(cfg.name, policy.name, job.seed, metrics, code != 0, reason, steps, traces, controller_alarm)
+    return RunResult(cfg.name, policy.name, job.seed, metrics, code != 0, reason, steps, traces, controller_alarm, code)
 
 
 def _named_agent_traces(layout: Any, state: np.ndarray) -> dict:
@@ -207,13 +219,16 @@ def _run_api(job: _Job) -> RunResult:
     rec = MetricsRecorder(env.dt)
     produced, states = [], []
     reason = None
+    code = 0
     steps = 0
     obs = job.obs
+    infos: dict = {}
     while env.agents:
         actions = policy(obs)
         bad = next((i for i, a in enumerate(agents) if not np.all(np.isfinite(actions[a]))), None)
         if bad is not None:  # as the compiled loop: a divergence to report, not an ActionError
-            reason = termination_reason(-1 - bad, env.config, 0.0, env.state())
+            code = -1 - bad
+            reason = termination_reason(code, env.config, 0.0, env.state())
             break
         obs, _rewards, _terms, _truncs, infos = env.step(actions)
         rec.record(infos)
@@ -230,8 +245,18 @@ def _run_api(job: _Job) -> RunResult:
     if agent_states is not None:
         traces["controller_state"] = np.stack(states) if states else np.empty((0, len(agents), layout.agent_size))
         traces.update(_named_agent_traces(layout, traces["controller_state"]))
+    if reason is not None and code == 0:
+        code = _code_of(reason, env, float(infos[agents[0]]["position_error"]))
     metrics = rec.metrics() if steps else {}
-    return RunResult(env.config.name, policy.name, job.seed, metrics, reason is not None, reason, steps, traces, policy.alarm)
+    return RunResult(env.config.name, policy.name, job.seed, metrics, reason is not None, reason, steps, traces, policy.alarm,
+                     code)
+
+
+def _code_of(reason: str, env: CoopManipEnv, position_error: float) -> int:
+    """The termination code the environment worded as ``reason`` (the public API gives the words)."""
+    x = env.state()
+    return next(c for c in (TERM_NONFINITE, TERM_POSITION, TERM_SPEED)
+                if termination_reason(c, env.config, position_error, x) == reason)
 
 
 def simulate(

@@ -20,7 +20,7 @@ from controllers.indirect import IndirectAdaptiveController
 from controllers.registry import ControllerSpecError, make_controller
 from controllers.runner import ApiLoopWarning, RunResult, simulate, simulate_api, simulate_batch
 from coopmanip_env.compiled.dynamics import inertia_matrix
-from coopmanip_env.compiled.plant import tracking_errors
+from coopmanip_env.compiled.plant import TERM_NONFINITE, TERM_POSITION, TERM_SPEED, tracking_errors
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.observation import OBS
 from coopmanip_env.scenario import FaultEvent
@@ -32,8 +32,8 @@ STALE = "compiled loop and public API disagree"
 
 
 def assert_same_run(a: RunResult, b: RunResult, traces=TRACES) -> None:
-    assert (a.steps, a.diverged, a.reason, a.controller_alarm, a.controller) == (b.steps, b.diverged, b.reason,
-                                                                                b.controller_alarm, b.controller)
+    assert (a.steps, a.diverged, a.reason, a.code, a.controller_alarm, a.controller) == (
+        b.steps, b.diverged, b.reason, b.code, b.controller_alarm, b.controller)
     for key in traces:
         x, y = np.asarray(a.traces[key]), np.asarray(b.traces[key])
         assert x.shape == y.shape, key
@@ -95,21 +95,21 @@ def test_an_instance_is_run_in_place_and_continues_from_the_compiled_run():
 
 
 @pytest.mark.parametrize(
-    "overrides, steps, keyword",
+    "overrides, steps, keyword, code",
     [
         # 30 m/s initial speed: beyond max_speed = 20 after the first step
-        (dict(initial_twist=(30.0, 0, 0, 0, 0, 0)), 1, "max_speed"),
+        (dict(initial_twist=(30.0, 0, 0, 0, 0, 0)), 1, "max_speed", TERM_SPEED),
         # 5 cm off the reference with a 1 mm tolerance: lost at the first step
-        (dict(initial_pose_offset=(0.05, 0, 0, 0, 0, 0), max_position_error=1e-3), 1, "max_position_error"),
+        (dict(initial_pose_offset=(0.05, 0, 0, 0, 0, 0), max_position_error=1e-3), 1, "max_position_error", TERM_POSITION),
         # a spin that sends the controller wild within a fraction of a second
-        (dict(initial_twist=(5.0, 0, 0, 0, 0, 3.0), max_position_error=100.0), None, "max_speed"),
+        (dict(initial_twist=(5.0, 0, 0, 0, 0, 3.0), max_position_error=100.0), None, "max_speed", TERM_SPEED),
         # a state so large that the integration overflows
-        (dict(initial_twist=(1e200, 0, 0, 0, 0, 0)), 1, "non-finite state"),
+        (dict(initial_twist=(1e200, 0, 0, 0, 0, 0)), 1, "non-finite state", TERM_NONFINITE),
         # an angular velocity so large that the very first command overflows (no step is taken)
-        (dict(initial_twist=(0, 0, 0, 0, 0, 1e160)), 0, "is not finite"),
+        (dict(initial_twist=(0, 0, 0, 0, 0, 1e160)), 0, "is not finite", -1),
     ],
 )
-def test_divergence_is_reported_not_raised(overrides, steps, keyword):
+def test_divergence_is_reported_not_raised(overrides, steps, keyword, code):
     fast = simulate("paper-1", "indirect", seed=0, duration=3.0, **overrides)
     slow = simulate_api("paper-1", "indirect", seed=0, duration=3.0, **overrides)
     for res in (fast, slow):
@@ -120,6 +120,7 @@ def test_divergence_is_reported_not_raised(overrides, steps, keyword):
         assert rec["diverged"] is True and rec["reason"] == res.reason and rec["steps"] == res.steps
         json.dumps(rec)
     assert_same_run(fast, slow)  # the same wording (the simulator's) on both paths
+    assert fast.code == slow.code == code
     if steps is not None:
         assert fast.steps == steps
     if fast.steps == 0:
@@ -143,7 +144,7 @@ def test_record_is_one_tidy_json_row():
     for key, typ in REQUIRED_KEYS.items():
         assert isinstance(rec[key], typ), (key, type(rec[key]))
     assert (rec["scenario"], rec["controller"], rec["seed"], rec["steps"]) == ("paper-2", "indirect", 5, 200)
-    assert rec["diverged"] is False and rec["reason"] is None
+    assert rec["diverged"] is False and rec["reason"] is None and res.code == 0
     assert rec["duration"] == pytest.approx(2.0)
     assert rec["orientation_error_1e3"] == pytest.approx(1e3 * rec["orientation_error"])
     assert rec["position_error_mm"] == pytest.approx(1e3 * res.traces["position_error"].mean())

@@ -13,7 +13,7 @@ TRACES = ("t", "position_error", "orientation_error", "commanded", "produced", "
 
 
 def _same(a, b):
-    assert a.steps == b.steps and a.diverged == b.diverged and a.reason == b.reason
+    assert a.steps == b.steps and a.diverged == b.diverged and a.reason == b.reason and a.code == b.code
     assert a.controller_alarm == b.controller_alarm and a.seed == b.seed
     for key in TRACES:
         assert np.array_equal(a.traces[key], b.traces[key]), key
