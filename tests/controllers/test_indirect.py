@@ -28,7 +28,7 @@ import pytest
 from controllers.adaptation import box_step_diag, natural_velocity, project_box_diag, project_theta, theta_step
 from controllers.base import default_prior
 from controllers.indirect import IndirectAdaptiveController, IndirectGains, Leader
-from controllers.runner import _REASONS, make_controller, simulate, simulate_api
+from controllers.runner import make_controller, simulate, simulate_api
 from coopmanip_env.compiled.actuation import Hbar, Y_rho, grasp_map, rho_from
 from coopmanip_env.compiled.control.indirect import (
     BOUNDS,
@@ -285,10 +285,6 @@ def test_predicted_wrench_aggregate(convergence_run):
 # ----------------------------------------------------------------------------------------
 # 3. Estimates in their boxes, J(theta^) PD, Hbar invertible
 # ----------------------------------------------------------------------------------------
-#: the runner's termination codes by reason (0 = ran to the end, 2 = object lost, ...)
-_CODES = {reason: code for code, reason in _REASONS.items()}
-
-
 def replay(scenario, seed: int = 0, gains=None, **overrides) -> dict:
     """A run of the compiled runner (:func:`controllers.runner.simulate`) with each agent's whole
     state (xi, theta^, lambda^, rho^) after every step, and the bounds the agents were given."""
@@ -298,7 +294,7 @@ def replay(scenario, seed: int = 0, gains=None, **overrides) -> dict:
     team = ctrl.team
     return {"states": res.traces["controller_state"], "commanded": res.traces["commanded"], "produced": res.traces["produced"],
             "t": res.traces["t"], "lo": np.stack([a.lo for a in team]), "hi": np.stack([a.hi for a in team]),
-            "eps": np.stack([a.eps for a in team]), "steps": res.steps, "code": _CODES[res.reason], "cfg": env.config,
+            "eps": np.stack([a.eps for a in team]), "steps": res.steps, "reason": res.reason, "cfg": env.config,
             "lambda_min": ctrl.prior.lambda_min}
 
 
@@ -338,7 +334,7 @@ def test_estimates_stay_consistent_in_paper_scenarios(paper_replays, name):
     run = paper_replays[name]
     check_estimates(run, xi_bound=1.0)
     if name != "paper-3":  # paper-3 lives on a knife edge (SPEC "Known behaviours" 4): may be lost
-        assert run["code"] == 0 and run["steps"] == run["cfg"].n_steps
+        assert run["reason"] is None and run["steps"] == run["cfg"].n_steps
 
 
 def test_recorded_states_are_those_of_the_kernels_called_from_python():
@@ -364,7 +360,7 @@ def test_stress_large_noise_and_gains_saturated():
     of the run, not a numerical failure.)"""
     run = replay("paper-3", gains=STRESS, sensor_noise_std=0.05, duration=20.0,
                  faults=(FaultEvent(5.0, 1, 0.3), FaultEvent(5.0, 3, (0.3, 0.5, 1.0, 0.3, 0.5, 1.0))))
-    assert run["code"] in (0, 2) and run["steps"] > 500
+    assert (run["reason"] is None or run["reason"].startswith("position error")) and run["steps"] > 500
     check_estimates(run, xi_bound=10.0)
     est = run["states"][:, :, EST]
     at_edge = np.isclose(est, (run["lo"] - run["eps"])[None]) | np.isclose(est, (run["hi"] + run["eps"])[None])
@@ -379,7 +375,7 @@ def test_stress_large_noise_and_gains_unsaturated():
     check_estimates(run, xi_bound=10.0)
     res = simulate("paper-1", gains=STRESS, sensor_noise_std=0.05, duration=5.0)
     assert res.steps == run["steps"]
-    assert res.diverged == (run["code"] != 0)
+    assert res.diverged == (run["reason"] is not None)
 
 
 # ----------------------------------------------------------------------------------------
