@@ -190,7 +190,7 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         # nothing else belongs here.
         res = self._sim.step(self._validate(actions))
         terminated = res.code != 0
-        obs, infos = self._package_rows(self._sim.time, res.obs, res.wrenches, res.diag)
+        obs, infos = self._package_rows(res.t, res.obs, res.wrenches, res.diag)
         agents = self.agents
         rewards = dict.fromkeys(agents, res.reward)
         terms = dict.fromkeys(agents, terminated)

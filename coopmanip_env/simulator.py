@@ -93,7 +93,7 @@ class StepResult(NamedTuple):
     commanded, produced, delivered, dead zone (N each, [N, N m], inertial); ``diag`` (DIAG_DIM,)
     true errors after the step and the effort (layout :data:`~coopmanip_env.compiled.plant.DIAG`);
     ``code`` the termination code (0: running); ``reward`` the team reward; ``truncated`` the
-    horizon was reached without termination.
+    horizon was reached without termination; ``t`` the time of the observations, t_{k+1} [s].
     """
 
     obs: np.ndarray
@@ -102,6 +102,11 @@ class StepResult(NamedTuple):
     code: int
     reward: float
     truncated: bool
+    t: float
+
+
+#: ``StepResult`` from a tuple without the generated ``__new__`` (the hot path of env.step)
+_new_tuple = tuple.__new__
 
 
 class ResetResult(NamedTuple):
@@ -485,7 +490,7 @@ class Simulator:
         c = self._core
         self._params, self._traj, self._faults, self._state = c.plant(0)
         self._k = c.k[0:1]
-        self._noise = c._noise[0]
+        self._noise = c._noise[0:1]
         self._noise_pos = c._noise_pos[0:1]
         self._u_shape = (c.n_agents, 6)
         self._obs_shape = (c.n_agents, OBS_DIM)
@@ -579,12 +584,12 @@ class Simulator:
             raise EpisodeEndedError("the episode has ended (or reset() was never called): call reset() before step()")
         if u.__class__ is not np.ndarray or u.shape != self._u_shape:
             u = self._as_actions(u)
-        if self._noise_pos[0] >= NOISE_BLOCK:
+        if self._noise_pos[0] >= NOISE_BLOCK:  # (never for a noiseless copy: its row stays 0)
             self._core._refill(0)
         obs = np.empty(self._obs_shape)
         wrenches = np.empty(self._wr_shape)
         diag = np.empty(DIAG_DIM)
-        code, r, truncated = step_one(self._params, self._traj, self._faults, self._state, self._k, self.max_steps,
+        code, r, truncated, t = step_one(self._params, self._traj, self._faults, self._state, self._k, self.max_steps,
                                       self._noise, self._noise_pos, u, wrenches, obs, diag)
         if code != 0 or truncated:
             if code < 0:
@@ -593,7 +598,7 @@ class Simulator:
                 raise ActionError(f"action of {name} must be finite (no NaN or inf), got {u[bad].tolist()}")
             self._ended = True
         self._obs = obs
-        return StepResult(obs, wrenches, diag, code, r, truncated)
+        return _new_tuple(StepResult, (obs, wrenches, diag, code, r, truncated, t))
 
     def _as_actions(self, u: Any) -> np.ndarray:
         try:

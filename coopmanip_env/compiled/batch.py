@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env.compiled.jit import njit, njit_inline
-from coopmanip_env.compiled.plant import STEP_WORK, PlantArrays, is_noisy, plant_step
+from coopmanip_env.compiled.plant import STEP_WORK, PlantArrays, is_noisy, plant_step, step_dt
 from coopmanip_env.compiled.views import row_view
 
 #: op codes of :func:`batch_step`
@@ -21,26 +21,28 @@ SKIP, STEP = 0, 1
 
 @njit_inline
 def copy_step(
-    plant: PlantArrays, k: np.ndarray, max_steps: int, noise: np.ndarray, noise_pos: np.ndarray, u: np.ndarray,
+    plant: PlantArrays, b: int, k: np.ndarray, noise: np.ndarray, noise_pos: np.ndarray, u: np.ndarray,
     wrenches: np.ndarray, obs: np.ndarray, diag: np.ndarray, work: np.ndarray,
 ) -> tuple:
-    """One step of one copy: :func:`plant_step` at step ``k[0]`` with the noise row
-    ``noise[noise_pos[0]]`` of its buffer (NOISE_BLOCK, 12) (a noiseless copy reads its row 0,
-    zeros, and does not advance), then ``k[0]`` and ``noise_pos[0]`` advanced.
-
-    Returns ``(code, reward, truncated)``; ``truncated``: the episode reached ``max_steps``
-    without terminating. A refused action (code < 0) changes nothing.
+    """One step of copy b: :func:`plant_step` at step ``k[b]`` with the noise row
+    ``noise[b, noise_pos[b]]`` of its buffer (B, NOISE_BLOCK, 12) (a noiseless copy reads its
+    row 0, zeros, and does not advance), then ``k[b]`` and ``noise_pos[b]`` advanced. The
+    caller refills the buffer before it runs out (``noise_pos[b] < NOISE_BLOCK``: the row is not
+    range-checked here). Returns ``(code, reward)``; a refused action (code < 0) changes nothing.
     """
-    pos = noise_pos[0]
-    if pos >= noise.shape[0]:  # the caller refills the buffer before a step; reading past it would read garbage
-        raise IndexError("copy_step: the noise buffer has no row left (refill it before stepping)")
-    code, r = plant_step(plant, k[0], u, row_view(noise, pos), wrenches, obs, diag, work)
-    if code < 0:
-        return code, r, False
-    if is_noisy(plant.params):
-        noise_pos[0] = pos + 1
-    k[0] += 1
-    return code, r, code == 0 and k[0] >= max_steps
+    pos = noise_pos[b]
+    code, r = plant_step(plant, k[b], u, noise[b, pos], wrenches, obs, diag, work)
+    if code >= 0:
+        k[b] += 1
+        if is_noisy(plant.params):
+            noise_pos[b] = pos + 1
+    return code, r
+
+
+@njit_inline
+def truncated_at(code: int, k: int, max_steps: int) -> bool:
+    """The episode was truncated: ``k`` steps done, the horizon ``max_steps`` reached, no termination."""
+    return code == 0 and k >= max_steps
 
 
 @njit
@@ -48,10 +50,15 @@ def step_one(
     params: np.ndarray, traj: np.ndarray, faults: np.ndarray, state: np.ndarray, k: np.ndarray, max_steps: int,
     noise: np.ndarray, noise_pos: np.ndarray, u: np.ndarray, wrenches: np.ndarray, obs: np.ndarray, diag: np.ndarray,
 ) -> tuple:
-    """:func:`copy_step` of one copy given as its arrays (one numba call with flat arguments: a
-    NamedTuple argument costs ~1.5 us more to dispatch from Python)."""
-    return copy_step(PlantArrays(params, traj, faults, state), k, max_steps, noise, noise_pos, u, wrenches, obs, diag,
-                     np.empty(STEP_WORK))
+    """:func:`copy_step` of one copy given as its arrays (``k``, ``noise_pos`` (1,), ``noise``
+    (1, NOISE_BLOCK, 12): a batch of one; one numba call with flat arguments, since a NamedTuple
+    argument costs ~1.5 us more to dispatch from Python).
+
+    Returns ``(code, reward, truncated, t)`` with ``t = k[0] dt`` the time after the step [s].
+    """
+    code, r = copy_step(PlantArrays(params, traj, faults, state), 0, k, noise, noise_pos, u, wrenches, obs, diag,
+                        np.empty(STEP_WORK))
+    return code, r, truncated_at(code, k[0], max_steps), k[0] * step_dt(params)
 
 
 @njit
@@ -80,9 +87,8 @@ def batch_step(
         if op[b] != STEP:
             continue
         plant = PlantArrays(params[b], row_view(traj, traj_of[b]), faults[b], state[b])
-        code, r, trunc = copy_step(plant, k[b : b + 1], max_steps[b], noise[b], noise_pos[b : b + 1], actions[b],
-                                   wrenches[b], obs[b], diag[b], work)
+        code, r = copy_step(plant, b, k, noise, noise_pos, actions[b], wrenches[b], obs[b], diag[b], work)
         rewards[b] = r
         codes[b] = code
-        truncated[b] = trunc
+        truncated[b] = truncated_at(code, k[b], max_steps[b])
     return 0

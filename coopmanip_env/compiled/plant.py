@@ -32,6 +32,7 @@ from coopmanip_env.compiled.dynamics import (
 )
 from coopmanip_env.compiled.jit import njit, njit_inline
 from coopmanip_env.compiled.layout import Layout
+from coopmanip_env.compiled.views import vector_view
 from coopmanip_env.compiled.linalg import mm9, rot9
 from coopmanip_env.compiled.rotations import mrp9, quat_exp4, quat_to_rot9, rotation_error9
 from coopmanip_env.compiled.trajectories import REF_DIM, REFERENCE, reference_into
@@ -380,16 +381,15 @@ def plant_arrays(cfg, n_steps: int | None = None) -> PlantArrays:
 
 
 @njit_inline
-def _apply_faults(t: float, faults: np.ndarray, state: np.ndarray) -> None:
-    """Apply every pending fault event due at or before time t to Lambda in ``state`` (and move
-    its fault cursor past them)."""
-    f = int(state[_S_CURSOR])
+def _apply_faults(t: float, faults: np.ndarray, state: np.ndarray, f: int) -> int:
+    """Apply every pending fault event from index f due at or before time t to Lambda in
+    ``state``; returns the index of the next pending event (the caller stores the cursor)."""
     while f < faults.shape[0] and faults[f, _F_TIME] <= t:
         o = _S_LAM + 6 * int(faults[f, _F_AGENT])
         for j in range(6):
             state[o + j] = faults[f, _F_EFF + j]
         f += 1
-    state[_S_CURSOR] = f
+    return f
 
 
 @njit_inline
@@ -410,6 +410,12 @@ def _accumulate6(wr: np.ndarray, r: int, wgt: float, first: bool, a0: float, a1:
 @njit_inline
 def _noise_std(params: np.ndarray) -> tuple:
     return (params[_P_NOISE], params[_P_NOISE + 1], params[_P_NOISE + 2], params[_P_NOISE + 3])
+
+
+@njit_inline
+def step_dt(params: np.ndarray) -> float:
+    """The control period dt [s] of the packed constants."""
+    return params[_P_DT]
 
 
 @njit_inline
@@ -443,10 +449,11 @@ def _advance(plant: PlantArrays, k: int, z: np.ndarray, wr: np.ndarray, obs_out:
         work[_W_X + i] = state[_S_X + i]
     t = t0
     first = True
+    f0 = int(state[_S_CURSOR])
+    f = f0
     while True:
-        _apply_faults(t + tol, faults, state)
+        f = _apply_faults(t + tol, faults, state, f)
         t_end = t1
-        f = int(state[_S_CURSOR])
         if f < n_faults and faults[f, _F_TIME] < t1 - tol:
             t_end = faults[f, _F_TIME]
         h = t_end - t
@@ -474,7 +481,9 @@ def _advance(plant: PlantArrays, k: int, z: np.ndarray, wr: np.ndarray, obs_out:
         t = t_end
         if t_end >= t1 - tol:
             break
-    _apply_faults(t1 + tol, faults, state)
+    f = _apply_faults(t1 + tol, faults, state, f)
+    if f != f0:
+        state[_S_CURSOR] = f
     status = 0
     for i in range(13):
         if not np.isfinite(work[_W_X + i]):
@@ -485,7 +494,7 @@ def _advance(plant: PlantArrays, k: int, z: np.ndarray, wr: np.ndarray, obs_out:
             state[_S_X + i] = work[_W_X + i]
     ref = work[_W_REF : _W_REF + REF_DIM]
     reference_into(k + 1, t1, plant.traj, ref)
-    observe_into(t1, state[_S_X : _S_X + 13], _noise_std(params), z, ref, wr, n, obs_out, diag_out)
+    observe_into(t1, vector_view(state, _S_X, 13), _noise_std(params), z, ref, wr, n, obs_out, diag_out)
     effort = 0.0
     for i in range(n):
         for j in range(6):
@@ -581,21 +590,20 @@ def begin_episode(plant: PlantArrays, x0: np.ndarray, z: np.ndarray, wrenches_ou
     for i in range(n):
         for j in range(6):
             state[_S_LAM + 6 * i + j] = params[_P_AGENT0 + _P_AGENT * i + _A_EFF0 + j]
-    state[_S_CURSOR] = 0.0
-    _apply_faults(1e-9 * params[_P_DT], plant.faults, state)
+    state[_S_CURSOR] = _apply_faults(1e-9 * params[_P_DT], plant.faults, state, 0)
     for i in range(wrenches_out.shape[0]):
         for j in range(6):
             wrenches_out[i, j] = 0.0
     ref = work[_W_REF : _W_REF + REF_DIM]
     reference_into(0, 0.0, plant.traj, ref)
-    observe_into(0.0, state[_S_X : _S_X + 13], _noise_std(params), z, ref, wrenches_out, 0, obs_out, diag_out)
+    observe_into(0.0, vector_view(state, _S_X, 13), _noise_std(params), z, ref, wrenches_out, 0, obs_out, diag_out)
     diag_out[_D_EFFORT] = 0.0
 
 
 @njit
 def apply_faults(plant: PlantArrays, t: float) -> None:
     """Apply the fault events of ``plant`` due at or before time t [s] (the rule of every step)."""
-    _apply_faults(t + 1e-9 * plant.params[_P_DT], plant.faults, plant.state)
+    plant.state[_S_CURSOR] = _apply_faults(t + 1e-9 * plant.params[_P_DT], plant.faults, plant.state, int(plant.state[_S_CURSOR]))
 
 
 # ----------------------------------------------------------------------------------------
