@@ -89,16 +89,26 @@ def test_a_new_process_loads_the_compiled_loop_from_the_cache():
     module is what makes a second process load the loop instead of compiling it."""
     code = textwrap.dedent("""
         from controllers.runner import simulate
+        from coopmanip_env.compiled import jit
         from coopmanip_env.compiled.control import direct as d
         from coopmanip_env.compiled.control.closed_loop import law_loop
         simulate("paper-1", "direct", seed=0, duration=0.05)
         stats = law_loop(d.direct_law_update, d.direct_law_command).episode.stats
-        print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
+        print(jit.cache_dir(), sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))
     """)
-    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=900, check=True)
-            for _ in range(2)]  # the first compiles (unless cached already), the second must load
-    hits, misses = (int(v) for v in runs[1].stdout.split()[-2:])
-    assert (hits, misses) == (1, 0), runs[1].stdout + runs[1].stderr
+
+    def run() -> tuple[str, int, int]:
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=900, check=True)
+        folder, hits, misses = out.stdout.split()[-3:]
+        return folder, int(hits), int(misses)
+
+    first = run()  # compiles, unless cached already
+    for _ in range(3):  # an edit of coopmanip_env/compiled in between (a new cache key) is not a miss
+        second = run()
+        if second[0] == first[0]:
+            break
+        first = second
+    assert second[0] == first[0] and second[1:] == (1, 0), (first, second)
 
 
 # ------------------------------------------------------------------------------------------
