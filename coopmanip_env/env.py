@@ -277,31 +277,10 @@ class CoopManipEnv(ParallelEnv, EzPickle):
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
 
-    # -- for controllers.runner until it calls simulator.episode_arrays() (read-only) ----------
-    @property
-    def _x(self) -> np.ndarray:
-        return self._sim.state
-
+    # -- read by tests/baselines/test_rl_faces.py until it uses the public ``efficiency`` ---------
     @property
     def _lam(self) -> np.ndarray:
         return self._sim.efficiency
-
-    @property
-    def _next_fault(self) -> np.ndarray:
-        from coopmanip_env.compiled.plant import PLANT_STATE
-
-        return np.array([int(self._sim.plant_state[PLANT_STATE["fault_cursor"].offset])], dtype=np.int64)
-
-    @property
-    def _traj_params(self) -> np.ndarray:
-        from coopmanip_env.trajectory import Lemniscate
-
-        traj = self.config.trajectory
-        return np.ascontiguousarray(traj.packed) if type(traj) is Lemniscate else np.zeros(0)
-
-    def noise_sequence(self, n_steps: int) -> np.ndarray:
-        """The next ``n_steps`` noise rows (:meth:`Simulator.noise_rows`)."""
-        return self._sim.noise_rows(n_steps)
 
 
 _F64 = np.dtype(np.float64)

@@ -280,9 +280,6 @@ _W_X = STEP_SCRATCH["x_next"].offset
 _W_RK4 = STEP_SCRATCH["rk4"].offset
 _W_REF = STEP_SCRATCH["ref"].offset
 
-#: Dedicated (public) offset of the control period, for compiled callers that need dt.
-P_DT = _P_DT
-
 
 def param_dim(n_agents: int) -> int:
     """Length of the packed parameter vector for N agents."""
@@ -343,14 +340,6 @@ def pack_fault_events(cfg, n_events: int | None = None) -> np.ndarray:
         out[f, _F_AGENT] = e.agent
         out[f, _F_EFF : _F_EFF + 6] = e.efficiency
     return out
-
-
-def pack_faults(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The fault schedule of a config (sorted by time): (times (F,), agents (F,) int, efficiencies (F, 6))."""
-    times = np.array([e.time for e in cfg.faults], dtype=float)
-    agents = np.array([e.agent for e in cfg.faults], dtype=np.int64)
-    lams = np.array([e.efficiency for e in cfg.faults], dtype=float).reshape(-1, 6)
-    return times, agents, lams
 
 
 # ----------------------------------------------------------------------------------------
@@ -603,62 +592,5 @@ def begin_episode(plant: PlantArrays, x0: np.ndarray, z: np.ndarray, wrenches_ou
 @njit
 def apply_faults(plant: PlantArrays, t: float) -> None:
     """Apply the fault events of ``plant`` due at or before time t [s] (the rule of every step)."""
-    plant.state[_S_CURSOR] = _apply_faults(t + 1e-9 * plant.params[_P_DT], plant.faults, plant.state, int(plant.state[_S_CURSOR]))
-
-
-# ----------------------------------------------------------------------------------------
-# Former interface (separate arrays), kept for compiled callers not yet on plant_step
-# ----------------------------------------------------------------------------------------
-def pack_params(cfg) -> np.ndarray:
-    """:func:`pack_constants` followed by the trajectory vector: the packed constants that
-    :func:`transition` reads (its first entry is still dt)."""
-    return np.concatenate([pack_constants(cfg), pack_trajectory(cfg.trajectory, cfg.dt, cfg.n_steps)])
-
-
-@njit_inline
-def transition_into(
-    params: np.ndarray, x: np.ndarray, lam: np.ndarray, next_fault: np.ndarray,
-    fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, k: int,
-    u_in: np.ndarray, z: np.ndarray, ref_given: np.ndarray, wrenches: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray,
-    work: np.ndarray,
-) -> tuple:
-    """:func:`plant_step` on separate arrays: ``params`` of :func:`pack_params`,
-    x (13,), lam (N, 6), next_fault (1,) int (all advanced in place), the fault schedule of
-    :func:`pack_faults` (padding events at t = inf never fire); ``ref_given`` is not read (the
-    trajectory is part of ``params``). Same results as :func:`plant_step` (it calls it),
-    at the cost of packing the arrays at every step: new code calls :func:`plant_step`."""
-    n = u_in.shape[0]
-    P = _P_AGENT0 + _P_AGENT * n
-    state = np.empty(_S_LAM + 6 * n)
-    for i in range(13):
-        state[_S_X + i] = x[i]
-    state[_S_CURSOR] = next_fault[0]
-    for i in range(n):
-        for j in range(6):
-            state[_S_LAM + 6 * i + j] = lam[i, j]
-    F = fault_times.shape[0]
-    faults = np.empty((F, FAULT_DIM))
-    for f in range(F):
-        faults[f, _F_TIME] = fault_times[f]
-        faults[f, _F_AGENT] = fault_agents[f]
-        for j in range(6):
-            faults[f, _F_EFF + j] = fault_lams[f, j]
-    code, r = plant_step(PlantArrays(params[:P], params[P:], faults, state), k, u_in, z, wrenches, obs_out, diag_out, work)
-    for i in range(13):
-        x[i] = state[_S_X + i]
-    next_fault[0] = int(state[_S_CURSOR])
-    for i in range(n):
-        for j in range(6):
-            lam[i, j] = state[_S_LAM + 6 * i + j]
-    return code, r
-
-
-@njit
-def transition(
-    params: np.ndarray, x: np.ndarray, lam: np.ndarray, next_fault: np.ndarray,
-    fault_times: np.ndarray, fault_agents: np.ndarray, fault_lams: np.ndarray, k: int,
-    u_in: np.ndarray, z: np.ndarray, ref_given: np.ndarray, wrenches: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray,
-) -> tuple:
-    """:func:`transition_into` with its own scratch vector."""
-    return transition_into(params, x, lam, next_fault, fault_times, fault_agents, fault_lams, k, u_in, z, ref_given,
-                           wrenches, obs_out, diag_out, np.empty(STEP_WORK))
+    state = plant.state
+    state[_S_CURSOR] = _apply_faults(t + 1e-9 * plant.params[_P_DT], plant.faults, state, int(state[_S_CURSOR]))
