@@ -12,7 +12,13 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env.compiled.jit import njit, njit_inline
-from coopmanip_env.compiled.plant import STEP_WORK, PlantArrays, is_noisy, plant_step, step_dt
+from coopmanip_env.compiled.plant import (
+    STEP_WORK,
+    is_noisy,
+    step_dt,
+    step_unchecked,
+    validate_commands,
+)
 from coopmanip_env.compiled.views import row_view
 
 #: op codes of :func:`batch_step`
@@ -21,21 +27,28 @@ SKIP, STEP = 0, 1
 
 @njit_inline
 def copy_step(
-    plant: PlantArrays, b: int, k: np.ndarray, noise: np.ndarray, noise_pos: np.ndarray, u: np.ndarray,
-    wrenches: np.ndarray, obs: np.ndarray, diag: np.ndarray, work: np.ndarray,
+    params: np.ndarray, traj: np.ndarray, faults: np.ndarray, state: np.ndarray, b: int, k: np.ndarray, noise: np.ndarray,
+    noise_pos: np.ndarray, u: np.ndarray, wrenches: np.ndarray, obs: np.ndarray, diag: np.ndarray, work: np.ndarray,
+    checked: bool,
 ) -> tuple:
-    """One step of copy b: :func:`plant_step` at step ``k[b]`` with the noise row
-    ``noise[b, noise_pos[b]]`` of its buffer (B, NOISE_BLOCK, 12) (a noiseless copy reads its
-    row 0, zeros, and does not advance), then ``k[b]`` and ``noise_pos[b]`` advanced. The
-    caller refills the buffer before it runs out (``noise_pos[b] < NOISE_BLOCK``: the row is not
-    range-checked here). Returns ``(code, reward)``; a refused action (code < 0) changes nothing.
+    """One step of copy b (its :class:`~coopmanip_env.compiled.plant.PlantArrays` given as the
+    four arrays): the plant step at step ``k[b]`` with the noise row ``noise[b, noise_pos[b]]``
+    of its buffer (B, NOISE_BLOCK, 12) (a noiseless copy reads its row 0, zeros, and does not
+    advance), then ``k[b]`` and ``noise_pos[b]`` advanced. The caller refills the buffer before
+    it runs out (``noise_pos[b] < NOISE_BLOCK``: the row is not range-checked here).
+    ``checked``: refuse non-finite actions as :func:`~coopmanip_env.compiled.plant.plant_step`
+    does (False: the caller has checked them).
+    Returns ``(code, reward)``; a refused action (code < 0) changes nothing.
     """
+    if checked:  # what plant_step checks first
+        bad = validate_commands(u)
+        if bad >= 0:
+            return -1 - bad, 0.0
     pos = noise_pos[b]
-    code, r = plant_step(plant, k[b], u, noise[b, pos], wrenches, obs, diag, work)
-    if code >= 0:
-        k[b] += 1
-        if is_noisy(plant.params):
-            noise_pos[b] = pos + 1
+    code, r = step_unchecked(params, traj, faults, state, k[b], u, noise[b, pos], wrenches, obs, diag, work)
+    k[b] += 1
+    if is_noisy(params):
+        noise_pos[b] = pos + 1
     return code, r
 
 
@@ -51,13 +64,13 @@ def step_one(
     noise: np.ndarray, noise_pos: np.ndarray, u: np.ndarray, wrenches: np.ndarray, obs: np.ndarray, diag: np.ndarray,
 ) -> tuple:
     """:func:`copy_step` of one copy given as its arrays (``k``, ``noise_pos`` (1,), ``noise``
-    (1, NOISE_BLOCK, 12): a batch of one; one numba call with flat arguments, since a NamedTuple
-    argument costs ~1.5 us more to dispatch from Python).
+    (1, NOISE_BLOCK, 12): a batch of one; flat arguments, since a NamedTuple argument costs
+    ~1.5 us more to dispatch from Python).
 
     Returns ``(code, reward, truncated, t)`` with ``t = k[0] dt`` the time after the step [s].
     """
-    code, r = copy_step(PlantArrays(params, traj, faults, state), 0, k, noise, noise_pos, u, wrenches, obs, diag,
-                        np.empty(STEP_WORK))
+    code, r = copy_step(params, traj, faults, state, 0, k, noise, noise_pos, u, wrenches, obs, diag, np.empty(STEP_WORK),
+                        True)
     return code, r, truncated_at(code, k[0], max_steps), k[0] * step_dt(params)
 
 
@@ -79,15 +92,14 @@ def batch_step(
     n = actions.shape[1]
     for b in range(B):
         if op[b] == STEP:
-            for i in range(n):
-                for j in range(6):
-                    if not np.isfinite(actions[b, i, j]):
-                        return -1 - (b * n + i)
+            bad = validate_commands(actions[b])
+            if bad >= 0:
+                return -1 - (b * n + bad)
     for b in range(B):
         if op[b] != STEP:
             continue
-        plant = PlantArrays(params[b], row_view(traj, traj_of[b]), faults[b], state[b])
-        code, r = copy_step(plant, b, k, noise, noise_pos, actions[b], wrenches[b], obs[b], diag[b], work)
+        code, r = copy_step(params[b], row_view(traj, traj_of[b]), faults[b], state[b], b, k, noise, noise_pos, actions[b],
+                            wrenches[b], obs[b], diag[b], work, False)
         rewards[b] = r
         codes[b] = code
         truncated[b] = truncated_at(code, k[b], max_steps[b])

@@ -186,7 +186,7 @@ def observe(
     return obs, err
 
 
-@njit
+@njit_inline
 def validate_commands(u: np.ndarray) -> int:
     """Index of the first agent whose command (row of u) is not finite, or -1."""
     for i in range(u.shape[0]):
@@ -414,12 +414,11 @@ def is_noisy(params: np.ndarray) -> bool:
 
 
 @njit_inline
-def _advance(plant: PlantArrays, k: int, z: np.ndarray, wr: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray,
-             work: np.ndarray) -> int:
+def _advance(params: np.ndarray, traj: np.ndarray, faults: np.ndarray, state: np.ndarray, k: int, z: np.ndarray,
+             wr: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray, work: np.ndarray) -> int:
     """The physics of one step from t_k = k dt to t_{k+1} for the commands in rows 0..N-1 of ``wr``
     (4 N, 6) (see :func:`plant_step`). Returns 0, or 1 if the new state is not finite (then x is
     left as it was; faults and outputs are still updated)."""
-    params, faults, state = plant.params, plant.faults, plant.state
     n = obs_out.shape[0]
     dt = params[_P_DT]
     n_sub = int(params[_P_NSUB])
@@ -482,7 +481,7 @@ def _advance(plant: PlantArrays, k: int, z: np.ndarray, wr: np.ndarray, obs_out:
         for i in range(13):
             state[_S_X + i] = work[_W_X + i]
     ref = work[_W_REF : _W_REF + REF_DIM]
-    reference_into(k + 1, t1, plant.traj, ref)
+    reference_into(k + 1, t1, traj, ref)
     observe_into(t1, vector_view(state, _S_X, 13), _noise_std(params), z, ref, wr, n, obs_out, diag_out)
     effort = 0.0
     for i in range(n):
@@ -544,12 +543,21 @@ def plant_step(
     :data:`TERM_NONFINITE` / :data:`TERM_POSITION` / :data:`TERM_SPEED`; the shared team reward.
     Allocates nothing, and is inlined into its compiled callers.
     """
-    params = plant.params
+    params, traj, faults, state = plant  # once: each attribute read of the tuple costs a reference count pair
+    bad = validate_commands(u)
+    if bad >= 0:
+        return -1 - bad, 0.0
+    return step_unchecked(params, traj, faults, state, k, u, z, wrenches_out, obs_out, diag_out, work)
+
+
+@njit_inline
+def step_unchecked(
+    params: np.ndarray, traj: np.ndarray, faults: np.ndarray, state: np.ndarray, k: int, u: np.ndarray, z: np.ndarray,
+    wrenches_out: np.ndarray, obs_out: np.ndarray, diag_out: np.ndarray, work: np.ndarray,
+) -> tuple:
+    """:func:`plant_step` on the four arrays of a :class:`PlantArrays`, for actions the caller
+    has already checked to be finite (a batch checks every copy's actions before it steps any)."""
     n = u.shape[0]
-    for i in range(n):
-        for j in range(6):
-            if not np.isfinite(u[i, j]):
-                return -1 - i, 0.0
     if params[_P_NORMALIZED] != 0.0:
         for i in range(n):
             for j in range(6):
@@ -558,11 +566,11 @@ def plant_step(
         for i in range(n):
             for j in range(6):
                 wrenches_out[i, j] = u[i, j]
-    status = _advance(plant, k, z, wrenches_out, obs_out, diag_out, work)
+    status = _advance(params, traj, faults, state, k, z, wrenches_out, obs_out, diag_out, work)
     for i in range(n):
         for j in range(6):
             wrenches_out[3 * n + i, j] = wrenches_out[i, j] - wrenches_out[n + i, j]
-    return step_outcome(status, diag_out, plant.state, params)
+    return step_outcome(status, diag_out, state, params)
 
 
 @njit
