@@ -34,7 +34,7 @@ from coopmanip_env.compiled.dynamics import (
     mass_matrix_solve_into,
     regressor_into,
 )
-from coopmanip_env.compiled.jit import njit
+from coopmanip_env.compiled.jit import njit, njit_inline
 from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.compiled.linalg import gauss_solve_into, mtv_into, mv, solve_small
 from coopmanip_env.compiled.views import block_matrix, block_vector, matrix_view, row_view, vector_view
@@ -464,7 +464,7 @@ _LP_GAINS, _LP_LO, _LP_HI, _LP_EPS = (LAW_PARAMS.agent_block(b).offset for b in 
 assert law_state_layout(3).agent_size == STATE_DIM
 
 
-@njit
+@njit_inline
 def _law_offsets(state: np.ndarray, params: np.ndarray, obs: np.ndarray) -> tuple:
     """(xi_sum, broadcast, work, obs_prev, messages, agent 0) offsets in the law state of the team
     of ``obs`` (N, OBS_DIM); ValueError if the sizes do not describe that team."""
