@@ -78,6 +78,9 @@ class CoopManipEnv(ParallelEnv, EzPickle):
     max_cycles=None, **overrides)``; every field of :class:`ScenarioConfig` can be overridden by
     name (an unknown name raises :class:`ConfigError`).
 
+    **Copies.** ``pickle`` and ``copy.deepcopy`` copy the whole episode (state, fault cursor,
+    noise buffer, generator): the copy continues bit for bit as the original would.
+
     **Version history.** v0: initial release.
     """
 
