@@ -179,7 +179,7 @@ def _run_train(a: argparse.Namespace) -> int:
 
 def _add_evaluate(sub: Any) -> None:
     p = sub.add_parser("evaluate", help="evaluate a policy (a controller, zero, rl or a model directory) on scenarios",
-                       description="Evaluate a policy on scenarios over several seeds (SPEC 7 metrics).")
+                       description="Evaluate a policy on scenarios over several seeds (docs/mathematics.md section 7.4 metrics).")
     p.add_argument("--policy", required=True,
                    help=f"{' | '.join(policy_names())} | PATH (a `coopmanip train` output directory)")
     p.add_argument("--scenario", nargs="+", default=["paper-1"], help="one or more presets (default: %(default)s)")

@@ -1,6 +1,6 @@
 """Rigid-body dynamics of the object written at the measurement point P: the readable face.
 
-Inertia matrix ``M(R, theta)``, Coriolis matrix ``C(R, v, w, theta)`` (erratum 1:
+Inertia matrix ``M(R, theta)``, Coriolis matrix ``C(R, v, w, theta)`` (docs/errata.md#erratum-1-coriolis-matrix-c:
 ``M xddot + C xdot = tau_p``), regressor ``Y`` with ``M a + C b = Y theta``, the pseudo-inertia
 ``J(theta)`` and physical consistency, forward dynamics and RK4 on ``[p, q, v, w]``. The
 functions are the compiled kernels of :mod:`coopmanip_env.compiled.dynamics`.

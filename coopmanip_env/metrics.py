@@ -1,8 +1,8 @@
-"""Run metrics of SPEC 7, defined once, here.
+"""Run metrics (docs/mathematics.md#74-metrics), defined once, here.
 
 Definitions (one control step of length ``dt`` per sample; sample ``k`` at time ``t[k]``):
 
-- ``position_error_mm`` = mean over the samples of ``|p~|`` [mm] (``p~ = p - p_ref``, SPEC 4);
+- ``position_error_mm`` = mean over the samples of ``|p~|`` [mm] (``p~ = p - p_ref``, docs/mathematics.md section 4.1);
   ``max_position_error_mm`` its maximum.
 - ``orientation_error`` = mean over the samples of ``|sigma~|`` (MRPs of ``R R_ref^T``,
   dimensionless); ``orientation_error_1e3`` is the same number times 1e3, the unit of the
@@ -59,7 +59,7 @@ def compute_metrics(
     dt: float,
     t_start: float = 0.0,
 ) -> dict:
-    """SPEC 7 metrics of one run (see the module docstring for the exact definitions).
+    """Metrics of one run (docs/mathematics.md section 7.4; the module docstring has the exact definitions).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Scenario configuration: everything a run depends on, frozen and validated (SPEC 7).
+"""Scenario configuration: everything a run depends on, frozen and validated (docs/mathematics.md#7-the-simulation-study).
 
 The paper leaves many parameters open (object inertia, centre of mass, grasp points, trajectory
 size and period, run length, time step). They are chosen here, in :func:`_paper_base`, and
@@ -364,7 +364,7 @@ def _as_limits(value: Any, n: int, name: str) -> tuple[np.ndarray | None, np.nda
 class ScenarioConfig:
     """Everything a run depends on. Frozen; validated at construction (raises :class:`ConfigError`).
 
-    Units: SI (kg, m, s, N, N m, rad). Frames: SPEC 1 (P at the centre of the top face, z out).
+    Units: SI (kg, m, s, N, N m, rad). Frames: docs/mathematics.md section 1 (P at the centre of the top face, z out).
     """
 
     name: str = "custom"
@@ -562,7 +562,7 @@ class ScenarioConfig:
 
     @property
     def theta(self) -> np.ndarray:
-        """True inertial parameters (10,) in the SPEC's order (the simulator's secret)."""
+        """True inertial parameters (10,) in the order of docs/mathematics.md section 1.1 (the simulator's secret)."""
         return self._theta  # type: ignore[attr-defined]
 
     @property
@@ -605,13 +605,13 @@ class ScenarioConfig:
 
 
 # -----------------------------------------------------------------------------------------
-# The paper's scenarios (SPEC 7). Every value the paper leaves open is chosen here.
+# The paper's scenarios (docs/mathematics.md#72-scenarios). Every value the paper leaves open is chosen here.
 # -----------------------------------------------------------------------------------------
 PAPER_FAULT_TIME = 85.0
 
 
 def _paper_base(name: str) -> ScenarioConfig:
-    """The paper's setup with every parameter it leaves open chosen here (SPEC 7).
+    """The paper's setup with every parameter it leaves open chosen here (docs/mathematics.md#73-values-the-paper-leaves-open).
 
     - Object: 1 m cube of 100 kg (space-robot scale), centre of mass 2-3 cm off the geometric
       centre, inertia a homogeneous cube's plus a small asymmetric part (so no principal axis

@@ -1,4 +1,4 @@
-"""Reference trajectories (SPEC 7).
+"""Reference trajectories (docs/mathematics.md#71-setup).
 
 A trajectory is any object with ``evaluate(t) -> Reference`` giving the reference pose of the
 measurement point P and its first two derivatives. The built-in ones, each a frozen validated

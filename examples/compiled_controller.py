@@ -5,7 +5,7 @@ Each agent commands an equal share of one wrench at P, moved to its own (nominal
     F = m^ (a_cmd + k_d (v_cmd - v)),       T = J^ (alpha_cmd + k_d (w_cmd - w))
     f_i = F / N,                            t_i = T / N - (R r_i) x f_i
 
-with the commanded velocity and acceleration of SPEC 4 (``v_cmd = v_ref - k_p p~``, ...; the
+with the commanded velocity and acceleration of docs/mathematics.md section 4.3 (``v_cmd = v_ref - k_p p~``, ...; the
 signals the adaptive controllers use) and a *fixed* mass and inertia estimate (no adaptation),
 so it tracks with a visible error where the adaptive controllers learn the load.
 

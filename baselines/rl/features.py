@@ -8,7 +8,7 @@ Observation features (:class:`ObservationFeatures`)
 ---------------------------------------------------
 Every feature is computed from the observation alone (never from the simulator's truth).
 ``fields`` names blocks in order; the shared blocks are read from the agent's observation
-(:data:`coopmanip_env.observation.OBS`) and the derived ones are the SPEC 4 tracking errors
+(:data:`coopmanip_env.observation.OBS`) and the derived ones are the tracking errors of docs/mathematics.md section 4.1
 computed from it:
 
 | block      | size | meaning                                               |
@@ -42,7 +42,7 @@ The step's cost is ``-team_reward`` plus an optional sliding-variable term (the 
 ``-cost`` or ``exp(-cost / scale)``, plus an offset and a termination penalty. The environment's
 reward is never positive, so without shaping a learner can prefer losing the object early (a
 termination stops the negative rewards); the bounded positive ``exp`` form removes that
-incentive. Evaluation never uses the reward (SPEC 7 metrics only).
+incentive. Evaluation never uses the reward (only the metrics of docs/mathematics.md section 7.4).
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ _S = OBS.slices
 
 
 def team_errors(obs: np.ndarray) -> np.ndarray:
-    """(B, 12) float64 tracking errors [p~, sigma~, v~, w~] (SPEC 4) of each team's observation.
+    """(B, 12) float64 tracking errors [p~, sigma~, v~, w~] (docs/mathematics.md section 4.1) of each team's observation.
 
     ``obs`` is (B, N, OBS_DIM); agent 0's row is read (the shared part of the observation is the
     same in every agent's row). One compiled :func:`coopmanip_env.compiled.plant.tracking_errors`
@@ -212,7 +212,7 @@ class RewardShaping:
     negative rewards) looks better than staying lost; a learner that cannot track yet then learns
     to lose the object quickly. A positive, bounded reward (``"exp"``) makes every step in the
     episode worth having. The sliding term is the error of the adaptive controllers' sliding
-    variable (SPEC 4) from the measured observation: it responds to a force within one step,
+    variable (docs/mathematics.md section 6.1) from the measured observation: it responds to a force within one step,
     whereas the position error responds only after seconds; driving it to zero drives p~ and
     sigma~ to zero (rate k), so it does not change what tracking means.
     """

@@ -1,4 +1,5 @@
-"""Run policies on scenarios over several seeds and summarize SPEC 7 metrics (``coopmanip evaluate``).
+"""Run policies on scenarios over several seeds and summarize the metrics of docs/mathematics.md section 7.4
+(``coopmanip evaluate``).
 
 ::
 

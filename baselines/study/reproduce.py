@@ -1,7 +1,7 @@
 """The paper's simulation study (Tables I-II, Fig. 2) and a sensitivity sweep (``coopmanip reproduce``).
 
 Every number printed or drawn comes from runs made by this module (:func:`run_study`); the
-paper's own values are shown beside them for comparison only (:data:`PAPER_VALUES`, SPEC 7).
+paper's own values are shown beside them for comparison only (:data:`PAPER_VALUES`, docs/mathematics.md section 7.5).
 :func:`reproduce` is the whole command (the parser is :mod:`baselines.cli`); the spread over
 seeds is :mod:`baselines.study.stats`'.
 """
@@ -33,7 +33,7 @@ METRIC_LABELS = {
     "fuel_force": "fuel force [N^2 s]",
     "fuel_torque": "fuel torque [N^2 m^2 s]",
 }
-#: The paper's Tables I and II (SPEC 7); None where the paper reports instability.
+#: The paper's Tables I and II (docs/mathematics.md section 7.5); None where the paper reports instability.
 PAPER_VALUES = {
     ("paper-1", "direct"): (0.851, 0.501, 140.9, 460.7),
     ("paper-2", "direct"): (1.56, 0.894, 132.7, 457.9),
@@ -163,7 +163,7 @@ def _save(fig, path: pathlib.Path) -> pathlib.Path:
 def estimation_errors(res: RunResult, theta: np.ndarray | None = None, relative: bool = False) -> np.ndarray:
     """(T, N) norm of each agent's inertial-parameter estimation error, against what its
     estimate should converge to: theta for the indirect controller, alpha_i theta (= theta/N) for
-    the direct one (its agents estimate their share, SPEC 6); ``relative`` divides by that
+    the direct one (its agents estimate their share, docs/mathematics.md section 6.3); ``relative`` divides by that
     target's norm. ``theta`` defaults to the preset's truth: the truth is read here, by the
     evaluation, never by a controller."""
     theta = make_scenario(res.scenario).theta if theta is None else theta

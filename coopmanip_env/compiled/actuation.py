@@ -1,4 +1,4 @@
-"""Grasp map, saturation, loss of effectiveness and the linear forms used for estimation (SPEC 3).
+"""Grasp map, saturation, loss of effectiveness and the linear forms used for estimation (docs/mathematics.md#3-actuation).
 
 Each agent i holds the object at ``r_i`` (P coordinates, m) and commands a wrench
 ``u_i_cmd = [f; t]`` at its grasp point, in inertial coordinates (N, N m). The actuator delivers

@@ -1,6 +1,6 @@
-"""Rigid-body dynamics of the passive object at the measurement point P (SPEC 1-2).
+"""Rigid-body dynamics of the passive object at the measurement point P (docs/mathematics.md#2-object-dynamics).
 
-Notation (SPEC 1): ``x = (p, R)``, ``xdot = [v; w]`` (velocity of P and angular velocity, both
+Notation (docs/mathematics.md section 1): ``x = (p, R)``, ``xdot = [v; w]`` (velocity of P and angular velocity, both
 in inertial coordinates), wrenches ``tau = [f; t]`` in inertial coordinates with the torque about
 P. Inertial parameters in the order
 
@@ -10,7 +10,7 @@ with ``h = m r_b`` (centre of mass seen from P, P coordinates, kg m) and ``I`` t
 P in P coordinates (kg m^2). All functions are pure and compiled (:mod:`coopmanip_env.compiled.jit`);
 the compiled function is the implementation that tests check against first principles.
 
-``M(x, theta) xddot + C(x, xdot, theta) xdot = tau_p`` with (erratum 1 applied)
+``M(x, theta) xddot + C(x, xdot, theta) xdot = tau_p`` with (docs/errata.md#erratum-1-coriolis-matrix-c applied)
 
     M = [[ m I3,     -[c]x                 ],      c = R h,  I_P = R I R^T
          [ [c]x,      I_P                  ]]
@@ -276,7 +276,7 @@ def coriolis_matrix_into(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.
 
 @njit
 def coriolis_matrix(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """C(x, xdot, theta) (6, 6) with the signs of erratum 1; ``Mdot - 2C`` is skew."""
+    """C(x, xdot, theta) (6, 6) with the signs of docs/errata.md, erratum 1; ``Mdot - 2C`` is skew."""
     C = np.empty((6, 6))
     coriolis_matrix_into(R, v, w, theta, C)
     return C

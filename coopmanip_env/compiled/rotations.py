@@ -6,7 +6,7 @@ Conventions
   the rotation P -> I (it maps body coordinates to inertial coordinates).
 - ``skew(a) @ b == np.cross(a, b)``.
 - Modified Rodrigues parameters ``sigma = e tan(phi / 4)``; the shadow set is chosen so that
-  ``|sigma| <= 1`` (SPEC 4).
+  ``|sigma| <= 1`` (docs/mathematics.md#42-modified-rodrigues-parameters).
 """
 
 from __future__ import annotations
@@ -186,7 +186,7 @@ def mrp_to_rot(s: np.ndarray) -> np.ndarray:
 
 @njit_inline
 def rotation_error9(R: tuple, R_ref: tuple) -> tuple:
-    """The attitude error ``R~ = R R_ref^T`` of SPEC 4 (row-major 9-tuples)."""
+    """The attitude error ``R~ = R R_ref^T`` of docs/mathematics.md section 4.1 (row-major 9-tuples)."""
     return mm9(R, t9(R_ref))
 
 
@@ -206,9 +206,9 @@ def mrp_G9(s0: float, s1: float, s2: float) -> tuple:
 
 @njit
 def mrp_G(s: np.ndarray) -> np.ndarray:
-    """SPEC 4 kinematic matrix: ``sigma_dot = 0.5 * mrp_G(sigma) @ w`` for a *spatial* w.
+    """MRP kinematic matrix (docs/mathematics.md section 4.2): ``sigma_dot = 0.5 * mrp_G(sigma) @ w`` for a *spatial* w.
 
-    ``G(s) = (1 + s^T s)/2 I3 - [s]x + [s]x^2`` (erratum 2: the paper's printed form is wrong).
+    ``G(s) = (1 + s^T s)/2 I3 - [s]x + [s]x^2`` (docs/errata.md, erratum 2: the paper's printed form is wrong).
     """
     g = mrp_G9(s[0], s[1], s[2])
     G = np.empty((3, 3))

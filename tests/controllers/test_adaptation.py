@@ -1,7 +1,7 @@
-"""Tests of controllers.adaptation against first principles (SPEC 5-6).
+"""Tests of controllers.adaptation against first principles (docs/mathematics.md, sections 5.5-5.6 and 6.6).
 
 The references here are built independently of the code under test: J(theta) straight from the
-SPEC formula, E_a = dJ/dtheta_a from that formula, the metric as a finite-difference Hessian of
+formula of docs/mathematics.md section 2.3, E_a = dJ/dtheta_a from that formula, the metric as a finite-difference Hessian of
 -log det J and by the trace formula, B(c) by solving tr(B E_a) = c_a as a linear system, the
 geodesic with scipy's sqrtm/expm, the projection with an explicit 10x10 gain Gamma = gamma g^-1.
 """
@@ -31,8 +31,8 @@ from coopmanip_env.compiled.dynamics import is_physically_consistent, pseudo_ine
 # ----------------------------------------------------------------------------------------
 # Independent references
 # ----------------------------------------------------------------------------------------
-def J_spec(theta: np.ndarray) -> np.ndarray:
-    """SPEC 2: J = [[0.5 tr(I) I3 - I, h], [h^T, m]] with I from SPEC 1's layout."""
+def J_reference(theta: np.ndarray) -> np.ndarray:
+    """J = [[0.5 tr(I) I3 - I, h], [h^T, m]] (docs/mathematics.md section 2.3), I laid out as in section 1.1."""
     m, hx, hy, hz, ixx, iyy, izz, ixy, iyz, izx = theta
     I = np.array([[ixx, ixy, izx], [ixy, iyy, iyz], [izx, iyz, izz]])
     J = np.zeros((4, 4))
@@ -42,11 +42,11 @@ def J_spec(theta: np.ndarray) -> np.ndarray:
     return J
 
 
-E_SPEC = np.array([J_spec(np.eye(10)[a]) for a in range(10)])  # J is linear: E_a = J(e_a)
+E_REFERENCE = np.array([J_reference(np.eye(10)[a]) for a in range(10)])  # J is linear: E_a = J(e_a)
 
 
 def psi(theta: np.ndarray) -> float:
-    sign, logdet = np.linalg.slogdet(J_spec(theta))
+    sign, logdet = np.linalg.slogdet(J_reference(theta))
     assert sign > 0
     return -logdet
 
@@ -74,8 +74,8 @@ def fd_hessian_psi(theta: np.ndarray, h: float = 5e-4) -> np.ndarray:
 
 
 def metric_trace(theta: np.ndarray) -> np.ndarray:
-    Ji = np.linalg.inv(J_spec(theta))
-    A = np.einsum("ij,ajk->aik", Ji, E_SPEC)
+    Ji = np.linalg.inv(J_reference(theta))
+    A = np.einsum("ij,ajk->aik", Ji, E_REFERENCE)
     return np.einsum("aij,bji->ab", A, A)
 
 
@@ -86,7 +86,7 @@ def B_by_solve(c: np.ndarray) -> np.ndarray:
     for col, (i, j) in enumerate(zip(*iu)):
         Bu = np.zeros((4, 4))
         Bu[i, j] = Bu[j, i] = 1.0
-        A[:, col] = [np.trace(Bu @ E) for E in E_SPEC]
+        A[:, col] = [np.trace(Bu @ E) for E in E_REFERENCE]
     x = np.linalg.solve(A, c)
     B = np.zeros((4, 4))
     B[iu] = x
@@ -94,8 +94,8 @@ def B_by_solve(c: np.ndarray) -> np.ndarray:
 
 
 def theta_of_J(J: np.ndarray) -> np.ndarray:
-    """Invert J_spec by least squares on the basis (independent of theta_from_pseudo_inertia)."""
-    A = E_SPEC.reshape(10, 16).T
+    """Invert J_reference by least squares on the basis (independent of theta_from_pseudo_inertia)."""
+    A = E_REFERENCE.reshape(10, 16).T
     return np.linalg.lstsq(A, J.reshape(16), rcond=None)[0]
 
 
@@ -107,10 +107,10 @@ def random_theta(rng: np.random.Generator, cond: float = 20.0) -> np.ndarray:
 
 
 def geodesic_ref(theta, theta_dot, dt):
-    J = J_spec(theta)
+    J = J_reference(theta)
     Jh = np.real(sla.sqrtm(J))
     Jih = np.linalg.inv(Jh)
-    return theta_of_J(Jh @ sla.expm(dt * Jih @ J_spec(theta_dot) @ Jih) @ Jh)
+    return theta_of_J(Jh @ sla.expm(dt * Jih @ J_reference(theta_dot) @ Jih) @ Jh)
 
 
 def cube_theta() -> np.ndarray:
@@ -138,8 +138,8 @@ def test_B_matrix_trace_identity(rng):
         c, d = rng.normal(size=10), rng.normal(size=10)
         B = B_matrix(c)
         assert np.array_equal(B, B.T)
-        assert np.trace(B @ J_spec(d)) == pytest.approx(c @ d, rel=1e-12, abs=1e-12)
-        np.testing.assert_allclose([np.trace(B @ E) for E in E_SPEC], c, atol=1e-14)
+        assert np.trace(B @ J_reference(d)) == pytest.approx(c @ d, rel=1e-12, abs=1e-12)
+        np.testing.assert_allclose([np.trace(B @ E) for E in E_REFERENCE], c, atol=1e-14)
         np.testing.assert_allclose(B, B_by_solve(c), atol=1e-12)
 
 
@@ -176,7 +176,7 @@ def test_natural_velocity_equals_metric_solve(rng):
 
 @pytest.mark.kernel
 def test_natural_flow_is_linear_flow_of_inverse_J(rng):
-    """SPEC 5: along theta_dot = gamma g^-1 b, d/dt J^-1 = -gamma B(b)."""
+    """docs/mathematics.md section 5.5: along theta_dot = gamma g^-1 b, d/dt J^-1 = -gamma B(b)."""
     for _ in range(5):
         theta = random_theta(rng)
         b = rng.normal(size=10)
@@ -184,7 +184,7 @@ def test_natural_flow_is_linear_flow_of_inverse_J(rng):
         b /= np.linalg.norm(natural_velocity(theta, b, gamma))  # |theta_dot| = 1
         v = natural_velocity(theta, b, gamma)
         h = 1e-6
-        dJi = (np.linalg.inv(J_spec(theta + h * v)) - np.linalg.inv(J_spec(theta - h * v))) / (2 * h)
+        dJi = (np.linalg.inv(J_reference(theta + h * v)) - np.linalg.inv(J_reference(theta - h * v))) / (2 * h)
         np.testing.assert_allclose(dJi, -gamma * B_by_solve(b), rtol=1e-6, atol=1e-7)
 
 
@@ -215,14 +215,14 @@ def test_geodesic_first_order_is_euler(rng):
 
 @pytest.mark.kernel
 def test_geodesic_derivative_is_natural_flow(rng):
-    """d/ds J(theta(s))^-1 at s = 0 equals -gamma B(b) for the natural velocity (SPEC 5)."""
+    """d/ds J(theta(s))^-1 at s = 0 equals -gamma B(b) for the natural velocity (docs/mathematics.md section 5.5)."""
     theta = random_theta(rng)
     b = rng.normal(size=10)
     b /= np.linalg.norm(natural_velocity(theta, b, 4.0))  # |theta_dot| = 1: FD error scale-free
     v = natural_velocity(theta, b, 4.0)
     h = 1e-5
-    dJi = (np.linalg.inv(J_spec(spd_geodesic_step(theta, v, h)))
-           - np.linalg.inv(J_spec(spd_geodesic_step(theta, v, -h)))) / (2 * h)
+    dJi = (np.linalg.inv(J_reference(spd_geodesic_step(theta, v, h)))
+           - np.linalg.inv(J_reference(spd_geodesic_step(theta, v, -h)))) / (2 * h)
     np.testing.assert_allclose(dJi, -4.0 * B_by_solve(b), rtol=1e-6, atol=1e-7)
 
 
@@ -234,7 +234,7 @@ def test_geodesic_stays_spd_for_huge_steps(rng):
         for dt in (1.0, 1e3, 1e6):
             nxt = spd_geodesic_step(theta, v, dt)
             assert np.all(np.isfinite(nxt))
-            assert np.linalg.eigvalsh(J_spec(nxt)).min() > 0.0
+            assert np.linalg.eigvalsh(J_reference(nxt)).min() > 0.0
             assert is_physically_consistent(nxt)
 
 
@@ -242,8 +242,8 @@ def test_geodesic_stays_spd_for_huge_steps(rng):
 def test_geodesic_cap_is_the_same_geodesic_shortened(rng):
     theta = random_theta(rng)
     v = 1e3 * rng.normal(size=10)
-    Jih = np.linalg.inv(np.real(sla.sqrtm(J_spec(theta))))
-    s = MAX_LOG_STEP / np.abs(np.linalg.eigvalsh(Jih @ J_spec(v) @ Jih)).max()
+    Jih = np.linalg.inv(np.real(sla.sqrtm(J_reference(theta))))
+    s = MAX_LOG_STEP / np.abs(np.linalg.eigvalsh(Jih @ J_reference(v) @ Jih)).max()
     assert s < 1e6
     np.testing.assert_allclose(spd_geodesic_step(theta, v, 1e6), geodesic_ref(theta, v, s), rtol=1e-6, atol=1e-9)
 
@@ -264,7 +264,7 @@ def test_bregman_matches_definition_and_is_nonnegative(rng):
     printed_negative = False
     for _ in range(50):
         th_hat, th = random_theta(rng, 50.0), random_theta(rng, 50.0)
-        Jh, J = J_spec(th_hat), J_spec(th)
+        Jh, J = J_reference(th_hat), J_reference(th)
         ref = np.linalg.slogdet(Jh)[1] - np.linalg.slogdet(J)[1] + np.trace(np.linalg.solve(Jh, J)) - 4
         D = bregman_divergence(th_hat, th)
         assert D == pytest.approx(ref, rel=1e-9, abs=1e-12)
@@ -355,7 +355,7 @@ def test_box_step_diag_clips_to_enlarged_box():
 # Smooth projection, inertial parameters (Gamma = gamma g^-1)
 # ----------------------------------------------------------------------------------------
 def project_theta_ref(theta, v, lo, hi, eps, gamma=1.0):
-    """SPEC's formula with an explicit 10x10 Gamma = gamma g^-1, constraints k = 0..9 in order."""
+    """The formula of docs/mathematics.md section 5.6 with an explicit 10x10 Gamma = gamma g^-1, constraints k = 0..9 in order."""
     Gamma = gamma * np.linalg.inv(metric_trace(theta))
     v = v.copy()
     for k in range(10):
@@ -716,7 +716,7 @@ def test_geodesic_factor_kernels_use_only_their_scratch(rng):
     theta, theta_dot = random_theta(rng), rng.normal(size=10)
     F, mu, out = np.empty((4, 4)), np.empty(4), np.empty(10)
     assert_scratch_only(_geodesic_factors_ws, lambda: (theta, theta_dot, F, mu), GEODESIC_FACTORS_WORK, lambda a: [a[2], a[3]])
-    np.testing.assert_allclose(F @ F.T, J_spec(theta), rtol=1e-10, atol=1e-12)  # J(0) = F F^T
+    np.testing.assert_allclose(F @ F.T, J_reference(theta), rtol=1e-10, atol=1e-12)  # J(0) = F F^T
     assert_scratch_only(_geodesic_eval_ws, lambda: (F, mu, 0.7, MAX_LOG_STEP, out), GEODESIC_EVAL_WORK, lambda a: [a[4]])
     np.testing.assert_allclose(out, geodesic_ref(theta, theta_dot, 0.7), rtol=1e-9, atol=1e-11)
 
@@ -760,7 +760,7 @@ def test_well_conditioned_test_reads_J_of_theta(rng):
 
     for _ in range(5):
         theta = random_theta(rng)
-        w = np.linalg.eigvalsh(J_spec(theta))
+        w = np.linalg.eigvalsh(J_reference(theta))
         ratio = w[0] / w.sum()
         for r, expected in ((0.9 * ratio, True), (1.1 * ratio, False)):
             buf = np.full(WELL_CONDITIONED_WORK + GUARD, np.nan)
@@ -798,7 +798,7 @@ def test_too_short_scratch_raises_index_error_when_checked(rng):
 
     theta, v = random_theta(rng), rng.normal(size=10)
     lo, hi, eps = theta - 1.0, theta + 1.0, np.full(10, 0.1)
-    F, mu, out = np.linalg.cholesky(J_spec(theta)), np.ones(4), np.empty(10)
+    F, mu, out = np.linalg.cholesky(J_reference(theta)), np.ones(4), np.empty(10)
     cases = [
         (ng._natural_velocity_ws, (theta, v, 1.0, out), ng.NATURAL_VELOCITY_WORK),
         (pr._project_theta_ws, (theta, v, lo, hi, eps, out), pr.PROJECT_THETA_WORK),

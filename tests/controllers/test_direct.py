@@ -1,4 +1,4 @@
-"""Tests of the direct adaptive baseline (controllers/direct.py, SPEC 6).
+"""Tests of the direct adaptive baseline (controllers/direct.py; docs/mathematics.md#6-the-direct-adaptive-baseline).
 
 The true parameters (``env.config.theta``, ``env.config.grasp_array``) are read *by the tests*
 only, to evaluate the Lyapunov function and the estimation errors; the controller is built from
@@ -143,7 +143,7 @@ def test_kernels_are_callable_from_compiled_code():
 
 
 # ------------------------------------------------------------------------------------------
-# (a) The Lyapunov function of SPEC 6
+# (a) The Lyapunov function of docs/mathematics.md#64-lyapunov-function
 # ------------------------------------------------------------------------------------------
 def _lyapunov_run(dt: float, T: float = 10.0):
     """Noise off, no saturation, paper-1, a large initial error; projection off.
@@ -167,7 +167,7 @@ def _lyapunov_run(dt: float, T: float = 10.0):
         xdot, xr, _, _, _ = command_signals(o, gains.k_p, gains.k_s)
         s = xdot - xr
         Vs = 0.5 * s @ mass_matrix(OBS.get(o, "R").copy(), theta) @ s
-        # SPEC's D(alpha_i theta || theta^_i): the estimate theta^_i is the base point, i.e. the
+        # D(alpha_i theta || theta^_i) of docs/mathematics.md section 6.4: the estimate theta^_i is the base point, i.e. the
         # first argument of adaptation.bregman_divergence
         Vt = sum(bregman_divergence(a.theta_hat.copy(), alpha[i] * theta) for i, a in enumerate(ctl.team)) / gains.gamma
         Vt_other = sum(bregman_divergence(alpha[i] * theta, a.theta_hat.copy()) for i, a in enumerate(ctl.team)) / gains.gamma
@@ -214,7 +214,8 @@ def test_lyapunov_derivative_is_minus_s_K_s():
     assert param_swing > 10 * e2
     # first order in dt: halving dt halves the residual (it is discretisation error, not a wrong law)
     assert 1.6 < e4 / e2 < 2.5
-    # SPEC's D(alpha_i theta || theta^_i) has the estimate as base point; the other order does not cancel
+    # D(alpha_i theta || theta^_i) of docs/mathematics.md section 6.4 has the estimate as base point; the other
+    # order does not cancel
     assert res[0.002][1] > 3 * e2
 
 
@@ -516,7 +517,7 @@ def kernel_case(rng: np.random.Generator, projection: bool = True) -> dict:
 
 
 def wrench_reference(s: np.ndarray, o: np.ndarray, g: np.ndarray) -> tuple:
-    """(F = Y theta^ - K_D s, s, Y) of SPEC 6, from the named blocks."""
+    """(F = Y theta^ - K_D s, s, Y) of docs/mathematics.md section 6.2, from the named blocks."""
     R, v, w = OBS.get(o, "R"), OBS.get(o, "v"), OBS.get(o, "w")
     xdot, xr, xddr, _, _ = command_signals(o, GAINS.view(g, "k_p")[0], GAINS.view(g, "k_s")[0])
     sv = xdot - xr

@@ -1,4 +1,5 @@
-"""The distributed indirect adaptive controller against its theory (SPEC 5; paper Section IV).
+"""The distributed indirect adaptive controller against its theory
+(docs/mathematics.md#5-the-indirect-adaptive-controller; paper Section IV).
 
 What is checked, and how:
 
@@ -9,7 +10,7 @@ What is checked, and how:
    Discrete time (forward Euler with the previous step's measurement, module docstring of
    :mod:`controllers.indirect`): V may exceed ``V(0) - int xi~^T K_obs xi~`` by O(dt).
 2. Convergence of the tracking error and of xi~, and the aggregate the observers pin down
-   (SPEC "Known behaviours" 1).
+   (docs/known_behaviours.md#known-behaviour-1-efficiencies-are-identifiable-only-in-aggregate).
 3. Estimates inside their eps-enlarged boxes, J(theta^) positive definite, Hbar invertible at
    every step of the paper's three scenarios (full length) and under stress.
 4. The controller reads only the public face of the environment; the leader's broadcast.
@@ -138,7 +139,7 @@ def lyapunov_runs() -> dict:
 
 @pytest.mark.slow
 def test_lyapunov_function_dissipates_as_proved(lyapunov_runs):
-    """V(t) + int_0^t xi~^T K_obs xi~ = V(0) up to discretization error (SPEC 5, eq. (29)).
+    """V(t) + int_0^t xi~^T K_obs xi~ = V(0) up to discretization error (docs/mathematics.md section 5.7, eq. (29)).
 
     Measured (dt = 0.002 s, 4 s): V(0) = 1.386 (observer term 1.279, rho 0.054, Bregman 0.053),
     V(4 s) = 0.661 (observer 0.002, rho 0.053, lambda 0.001, Bregman 0.605: the transient moves
@@ -267,7 +268,7 @@ def test_predicted_wrench_aggregate(convergence_run):
       default gains (measured: ~45% off at the end): lambda^ adapts slowly (t_gain = 0.5) and
       theta^ absorbs the lost efficiency (the mass estimate rises above the true 100 kg). This is
       asserted only as "the residual converges much better than the wrench", which is the
-      aggregate statement of SPEC "Known behaviours" 1.
+      aggregate statement of docs/known_behaviours.md, known behaviour 1.
     """
     r = convergence_run
     healthy = [_rel(r, "pred_err", t0, t0 + 5.0) for t0 in range(0, int(FAULT_T), 5)]
@@ -333,7 +334,7 @@ def paper_replays() -> dict:
 def test_estimates_stay_consistent_in_paper_scenarios(paper_replays, name):
     run = paper_replays[name]
     check_estimates(run, xi_bound=1.0)
-    if name != "paper-3":  # paper-3 lives on a knife edge (SPEC "Known behaviours" 4): may be lost
+    if name != "paper-3":  # paper-3 lives on a knife edge (docs/known_behaviours.md, known behaviour 4): may be lost
         assert run["reason"] is None and run["steps"] == run["cfg"].n_steps
 
 
@@ -468,8 +469,8 @@ def test_inertial_estimates_stay_bounded_after_the_fault_under_saturation(paper_
     with saturation active for long stretches, the relative error of every agent's theta^ stays
     below 1, i.e. the error never exceeds the parameter vector itself. Justification of the
     bound: the error is 0.05 at the fault (0.19 at most before it) and, measured, 0.44 at most
-    after it (the mass estimate absorbs the lost efficiency, SPEC "Known behaviours" 1); a
-    wound-up estimate (SPEC "Known behaviours" 2: thousands of kg) is >= 10; the projection
+    after it (the mass estimate absorbs the lost efficiency, docs/known_behaviours.md, known behaviour 1); a
+    wound-up estimate (docs/known_behaviours.md, known behaviour 2: thousands of kg) is >= 10; the projection
     alone would allow errors up to the extent of the box (computed below, > 4)."""
     run = paper_replays["paper-3"]
     theta = run["cfg"].theta

@@ -1,4 +1,4 @@
-"""Grasp map, linear forms and saturation (coopmanip_env.actuation) against SPEC 3 by hand."""
+"""Grasp map, linear forms and saturation (coopmanip_env.actuation) against docs/mathematics.md#3-actuation by hand."""
 
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def test_linear_forms_reproduce_the_delivered_wrench():
         r = rng.normal(size=3)
         lam = rng.uniform(0.05, 1.0, 6)
         u = rng.normal(size=6) * 3
-        rho = np.concatenate([lam[j] * r for j in range(3)])  # SPEC 3, typed in
+        rho = np.concatenate([lam[j] * r for j in range(3)])  # docs/mathematics.md section 3.3, typed in
         ref = H_spec(R, r) @ np.diag(lam) @ u
         np.testing.assert_allclose(np.diag(u) @ lam + Y_rho(R, u) @ rho, ref, rtol=1e-12, atol=1e-12)
         Hb = Hbar(R, lam, rho)
@@ -102,7 +102,7 @@ def test_Hbar_solve_inverts_Hbar():
 
 
 def test_Y_r():
-    """H(R, r) tau = tau + Y_r(R, tau) r, and Y_r = [[0], [-[f]x R]] (SPEC 6)."""
+    """H(R, r) tau = tau + Y_r(R, tau) r, and Y_r = [[0], [-[f]x R]] (docs/mathematics.md section 3.1)."""
     for rng, R in _cases(20, 6):
         r = rng.normal(size=3)
         tau = rng.normal(size=6)

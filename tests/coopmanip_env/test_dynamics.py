@@ -1,6 +1,6 @@
 """Object dynamics (coopmanip_env.dynamics) against first principles.
 
-The references are independent of the code under test: M and C typed in from SPEC 2; the
+The references are independent of the code under test: M and C typed in from docs/mathematics.md section 2.1; the
 Newton-Euler equations about the centre of mass; the pseudo-inertia as the second moment
 ``sum_k m_k [r_k; 1][r_k; 1]^T`` of a cloud of point masses; invariants (kinetic energy, linear
 momentum, angular momentum about the centre of mass) of a free rigid body; the analytic parabola
@@ -27,7 +27,7 @@ def sk(a):
 
 
 def I_spec(theta):
-    """SPEC 1's layout: I = [[Ixx, Ixy, Izx], [Ixy, Iyy, Iyz], [Izx, Iyz, Izz]]."""
+    """The layout of docs/mathematics.md section 1.1: I = [[Ixx, Ixy, Izx], [Ixy, Iyy, Iyz], [Izx, Iyz, Izz]]."""
     _, _, _, _, ixx, iyy, izz, ixy, iyz, izx = theta
     return np.array([[ixx, ixy, izx], [ixy, iyy, iyz], [izx, iyz, izz]])
 
@@ -142,7 +142,7 @@ def test_M_xddot_plus_C_xdot_is_the_newton_euler_wrench():
 
 
 def test_C_xdot_is_the_newton_euler_bias():
-    """C xdot = [w x (w x c); w x I_P w] with c = R h (SPEC 2; erratum 1) and does not depend on v."""
+    """C xdot = [w x (w x c); w x I_P w] with c = R h (docs/mathematics.md 2.1, docs/errata.md erratum 1), independent of v."""
     rng = np.random.default_rng(3)
     for _ in range(30):
         R = random_rotation(rng)
@@ -203,7 +203,7 @@ def test_regressor_paper_forms():
 
 
 def test_Mdot_minus_2C_is_skew():
-    """Mdot by central differences of M along R(t) = expm([w]x t) R (SPEC: d/dt R = [w]x R)."""
+    """Mdot by central differences of M along R(t) = expm([w]x t) R (docs/mathematics.md section 1: d/dt R = [w]x R)."""
     rng = np.random.default_rng(7)
     h = 1e-5
     for _ in range(20):

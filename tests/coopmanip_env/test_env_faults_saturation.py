@@ -1,6 +1,6 @@
-"""Faults and saturation as the environment applies them (SPEC 3, 7).
+"""Faults and saturation as the environment applies them (docs/mathematics.md, sections 3.2 and 7.2).
 
-The references are built outside the environment: the efficiencies the SPEC gives, per-axis
+The references are built outside the environment: the efficiencies of docs/mathematics.md section 7.2, per-axis
 clipping typed in with numpy, and the plant advanced by hand with ``dynamics.integrate`` in the
 pieces a mid-period fault calls for.
 """

@@ -1,4 +1,4 @@
-"""SPEC 7 metrics (coopmanip_env.metrics) against hand computations."""
+"""Metrics of docs/mathematics.md#74-metrics (coopmanip_env.metrics) against hand computations."""
 
 from __future__ import annotations
 

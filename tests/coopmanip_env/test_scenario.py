@@ -1,4 +1,4 @@
-"""Scenario configuration (coopmanip_env.scenario): presets against SPEC 7, strict validation."""
+"""Scenario configuration (coopmanip_env.scenario): presets against docs/mathematics.md section 7, strict validation."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def _common(cfg):
     assert cfg.n_agents == 4
     assert cfg.agent_names == ["agent_0", "agent_1", "agent_2", "agent_3"]
     assert cfg.side == 1.0
-    np.testing.assert_array_equal(cfg.noise_std, [1e-3] * 4)  # SPEC 7: std 1e-3 on p, R, v, w
+    np.testing.assert_array_equal(cfg.noise_std, [1e-3] * 4)  # docs/mathematics.md section 7.1: std 1e-3 on p, R, v, w
     np.testing.assert_array_equal(cfg.efficiency0, np.ones((4, 6)))
     assert isinstance(cfg.trajectory, Lemniscate) and cfg.trajectory.turns == 3.0
     assert is_physically_consistent(cfg.theta)

@@ -162,7 +162,7 @@ def test_mrp_G_equivalent_forms():
 
 
 def test_mrp_kinematics_for_spatial_angular_velocity_finite_difference():
-    """sigma_dot = 0.5 G(sigma) w, where d/dt R = [w]x R (w spatial, SPEC 4)."""
+    """sigma_dot = 0.5 G(sigma) w, where d/dt R = [w]x R (w spatial, docs/mathematics.md section 4.2)."""
     rng = np.random.default_rng(10)
     h = 1e-6
     for q in _random_quats(60, 11):

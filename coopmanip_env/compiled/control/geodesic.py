@@ -1,4 +1,4 @@
-"""Steps of the inertial estimate along the SPD geodesic of J(theta) (SPEC 5), and the theta step
+"""Steps of the inertial estimate along the SPD geodesic of J(theta) (docs/mathematics.md section 5.5), and the theta step
 that stays inside the enlarged box.
 
 * :func:`spd_geodesic_step` moves along the SPD geodesic with tangent ``S = J(theta_dot)``

@@ -1,6 +1,7 @@
-"""Natural gradient on the pseudo-inertia and the Bregman divergence (SPEC 5, "Natural adaptation").
+"""Natural gradient on the pseudo-inertia and the Bregman divergence
+(docs/mathematics.md#55-natural-adaptation-kept-physically-consistent).
 
-Inertial parameters (SPEC 1): ``theta = [m, h_x, h_y, h_z, I_xx, I_yy, I_zz, I_xy, I_yz, I_zx]``
+Inertial parameters (docs/mathematics.md section 1.1): ``theta = [m, h_x, h_y, h_z, I_xx, I_yy, I_zz, I_xy, I_yz, I_zx]``
 (10,) with the pseudo-inertia ``J(theta)`` (4, 4)
 (:func:`coopmanip_env.compiled.dynamics.pseudo_inertia_into`), linear in theta,
 ``E_a = dJ/dtheta_a``.
@@ -13,7 +14,7 @@ Inertial parameters (SPEC 1): ``theta = [m, h_x, h_y, h_z, I_xx, I_yy, I_zz, I_x
   evaluated): :func:`natural_velocity` needs no 10x10 matrix.
 * Along ``theta_dot = gamma g^-1 b``: ``d/dt J^-1 = -J^-1 J(theta_dot) J^-1 = -gamma B(b)``.
 * :func:`bregman_divergence` is ``D(theta_hat || theta) = log(det J(theta_hat)/det J(theta)) +
-  tr(J(theta_hat)^-1 J(theta)) - 4`` (SPEC's corrected sign). The estimate ``theta_hat`` is the
+  tr(J(theta_hat)^-1 J(theta)) - 4`` (the corrected sign of docs/errata.md, erratum 3). The estimate ``theta_hat`` is the
   *base point* (the matrix that is inverted): ``D = psi(theta) - psi(theta_hat) -
   grad psi(theta_hat) . (theta - theta_hat)``, so ``dD/dtheta_hat = g(theta_hat)(theta_hat - theta)``
   and along the natural law ``d/dt D = gamma b . (theta_hat - theta)``.
@@ -85,7 +86,7 @@ def B_matrix_into(c: np.ndarray, B: np.ndarray) -> None:
 
 @njit
 def B_matrix(c: np.ndarray) -> np.ndarray:
-    """B(c) (4, 4), symmetric, with ``tr(B(c) J(d)) = c . d`` for every d (SPEC 6 closed form).
+    """B(c) (4, 4), symmetric, with ``tr(B(c) J(d)) = c . d`` for every d (docs/mathematics.md section 6.6).
 
     ``c`` (10,) in theta order ``[c_m, c_hx, c_hy, c_hz, c_xx, c_yy, c_zz, c_xy, c_yz, c_zx]``.
     """
@@ -162,7 +163,7 @@ def bregman_divergence(theta_hat: np.ndarray, theta: np.ndarray) -> float:
     """``D(theta_hat || theta) = log(det J(theta_hat)/det J(theta)) + tr(J(theta_hat)^-1 J(theta)) - 4``.
 
     ``theta_hat`` (10,) is the base point (the estimate), ``theta`` (10,) the other argument.
-    The direct controller's ``D(alpha_i theta || theta^_i)`` (SPEC 6) is, in this convention,
+    The direct controller's ``D(alpha_i theta || theta^_i)`` (docs/mathematics.md section 6.4) is, in this convention,
     ``bregman_divergence(theta_hat_i, alpha_i * theta)``: the estimate is always the base point,
     which is what makes the natural law's derivative cancel.
     Computed as ``sum_i (mu_i - 1 - log mu_i)`` over the eigenvalues mu of

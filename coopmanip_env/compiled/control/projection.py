@@ -1,7 +1,7 @@
 """Smooth projection of adaptation velocities onto boxes, box steps and the face correction.
 
-Smooth projection (SPEC 5, "Smooth projection", Krstic-Kanellakopoulos-Kokotovic)
---------------------------------------------------------------------------------
+Smooth projection (Krstic-Kanellakopoulos-Kokotovic; docs/mathematics.md#56-smooth-projection)
+-----------------------------------------------------------------------------------------------
 Box ``lo <= q <= hi`` with a boundary layer ``eps`` given as an **absolute, per-coordinate**
 vector (same units as q, ``eps > 0``). Constraint k is ``P_k(q) = q_k - hi_k <= 0`` (upper) or
 ``P_k(q) = lo_k - q_k <= 0`` (lower), ``grad P_k = +-e_k``, and ``c_k = min(1, P_k / eps_k)``.
@@ -170,8 +170,8 @@ def project_theta(
 
     For k = 0..9 in order, on the current velocity v: if constraint k is violated
     (``P_k > 0``) and v moves outward, ``v <- v - min(1, P_k/eps_k) v_k w_k / (w_k)_k`` with
-    ``w_k = g(theta)^-1 e_k`` from ``J(w_k) = J B(e_k) J``. This is SPEC's
-    ``v - c Gamma grad_P grad_P^T v / (grad_P^T Gamma grad_P)`` (gamma cancels); it sets
+    ``w_k = g(theta)^-1 e_k`` from ``J(w_k) = J B(e_k) J``. This is the formula of
+    docs/mathematics.md section 5.6, ``v - c Gamma grad_P grad_P^T v / (grad_P^T Gamma grad_P)`` (gamma cancels); it sets
     ``v_k <- (1 - c) v_k``. See the module docstring for the sequential treatment.
     """
     if theta.shape[0] != THETA_DIM or tau_nat.shape[0] != THETA_DIM:

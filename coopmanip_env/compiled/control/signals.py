@@ -1,7 +1,7 @@
-"""Error signals shared by every controller (SPEC 4), computed from an agent's observation.
+"""Error signals shared by every controller (docs/mathematics.md section 4), computed from an agent's observation.
 
 Both adaptive controllers use the same commanded velocity and acceleration, so that the
-comparison is about the adaptation scheme and not about the error definition (SPEC 6):
+comparison is about the adaptation scheme and not about the error definition (docs/mathematics.md section 6.1):
 
     v_cmd  = v_ref - K_p p~,             w_cmd  = R~ w_ref - K_s sigma~
     xddot_cmd = [ vdot_ref - K_p v~ ;  w x (R~ w_ref) + R~ wdot_ref - K_s 0.5 G(sigma~) w~ ]
