@@ -1,4 +1,4 @@
-"""The distributed indirect adaptive controller (SPEC 5; the source paper's Section IV).
+"""The distributed indirect adaptive controller (docs/mathematics.md, section 5; the source paper's Section IV).
 
 Structure, as in the paper:
 
@@ -80,7 +80,7 @@ from coopmanip_env.observation import OBS
 class IndirectGains:
     """Gains of the indirect controller (the same for every agent unless given per agent).
 
-    k_p [1/s], k_s [1/s]: pose error gains (K_p = k_p I3, K_sigma = k_s I3, SPEC 4).
+    k_p [1/s], k_s [1/s]: pose error gains (K_p = k_p I3, K_sigma = k_s I3, docs/mathematics.md section 4.3).
     k_obs: observer gain K_obs, 6 diagonal entries [N s/m x3, N m s x3] (or a scalar).
     n_gain: N_i, 6 diagonal entries [1/s] (or a scalar): rate of z_i_dot = -N_i z_i.
     gamma: natural adaptation gain of theta^.
