@@ -37,7 +37,7 @@ class Prior:
 
     Attributes
     ----------
-    theta : (10,) initial estimate of the object's inertial parameters (SPEC order), the whole
+    theta : (10,) initial estimate of the object's inertial parameters (the order of docs/mathematics.md section 1.1), the whole
         object. Must be physically consistent and inside [theta_lo, theta_hi].
     theta_lo, theta_hi : (10,) the box Theta the true parameters are known to lie in.
     theta_eps : (10,) boundary layer of the smooth projection for theta (> 0).
