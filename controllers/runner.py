@@ -57,7 +57,7 @@ class ApiLoopWarning(UserWarning):
 
 @dataclass
 class RunResult:
-    """Outcome of one closed-loop run: metrics (SPEC 7), divergence and per-step traces.
+    """Outcome of one closed-loop run: metrics (docs/mathematics.md#74-metrics), divergence and per-step traces.
 
     traces (sample k is the state after step k): ``t`` (T,), ``position_error`` (T,) [m],
     ``orientation_error`` (T,), ``commanded``/``produced``/``delivered`` (T, N, 6), and for a
