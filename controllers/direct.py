@@ -1,17 +1,17 @@
-"""The direct adaptive baseline (SPEC 6; the source paper's ref. [8], Culbertson-Slotine-Schwager).
+"""The direct adaptive baseline (docs/mathematics.md, section 6; the source paper's ref. [8], Culbertson-Slotine-Schwager).
 
 Each agent runs the same decentralised law from its own observation; there is no communication.
 
 Error signals
 -------------
 Sliding variable ``s = xdot - xdot_r`` with **the same reference signals as the indirect
-controller**: ``xdot_r = xdot_cmd`` and ``xddot_r = xddot_cmd`` of SPEC 4
+controller**: ``xdot_r = xdot_cmd`` and ``xddot_r = xddot_cmd`` of docs/mathematics.md section 4.3
 (:func:`controllers.signals.command_signals`, gains ``k_p``, ``k_s``). The comparison of the two
-controllers is then about the adaptation scheme, not about the error definition (SPEC 6). With
+controllers is then about the adaptation scheme, not about the error definition (docs/mathematics.md section 6.1). With
 ``K_p = k_p I3`` and ``K_s = k_s I3``: ``s = [v~ + k_p p~; w~ + k_s sigma~]``.
 
-Law of agent i (SPEC 6)
------------------------
+Law of agent i (docs/mathematics.md, sections 6.2-6.3)
+------------------------------------------------------
     F_i      = Y(x, xdot, xddot_r, xdot_r) theta^_i - K_D,i s           (wanted wrench at P)
     u_i_cmd  = H(R, -r^_i) F_i                                          (moved to its grasp)
     theta^_i_dot = Proj_Theta{ -gamma g(theta^_i)^-1 Y^T s }            (natural law, geodesic)
@@ -32,9 +32,9 @@ alpha_i theta`` the plant reads ``M sdot + C s = -K s + sum_i (Y theta~_i - Y_r(
 where D is the Bregman divergence of ``psi = -log det J`` *with the estimate theta^_i as base
 point* (``controllers.adaptation.bregman_divergence(theta_hat_i, alpha_i * theta)``;
 ``d/dt D = gamma b . theta~_i`` along ``theta^_i_dot = gamma g^-1 b``), every cross term cancels and
-``Vdot = -s^T K s`` (tested numerically in tests/controllers/test_direct.py). Notation: SPEC 6's
-``D(alpha_i theta || theta^_i)`` is the standard Bregman notation (base point second), while SPEC
-5 and ``bregman_divergence(a, b)`` put the base point first; with the other base point the
+``Vdot = -s^T K s`` (tested numerically in tests/controllers/test_direct.py). Notation: the
+``D(alpha_i theta || theta^_i)`` of docs/mathematics.md section 6.4 is the standard Bregman notation (base point
+second), while section 5.5 and ``bregman_divergence(a, b)`` put the base point first; with the other base point the
 cancellation fails (the test checks that too).
 
 What each agent's estimate converges towards is its share ``alpha_i theta`` (only the sum of the
@@ -57,7 +57,7 @@ new estimates (like :mod:`controllers.indirect`):
   (the same box Theta), so the comparison is fair.
 - ``projection=False`` (``"direct-noproj"``; the authors' own code has no box projection):
   ``spd_geodesic_step`` directly (J stays positive definite, but the estimates are unbounded) and
-  plain Euler for r^. SPEC requires both variants to be reported.
+  plain Euler for r^. Both variants are reported (docs/mathematics.md section 6.5).
 
 Divergence (no silent NaN)
 --------------------------
@@ -144,7 +144,7 @@ class DirectGains:
     """Gains of the direct adaptive controller (the same for every agent).
 
     k_p [1/s], k_s [1/s]: pose error gains of the reference velocity (K_p = k_p I3,
-        K_sigma = k_s I3, SPEC 4; the same defaults as :class:`controllers.indirect.IndirectGains`).
+        K_sigma = k_s I3, docs/mathematics.md section 4.3; the same defaults as :class:`controllers.indirect.IndirectGains`).
     k_d: K_D,i, 6 diagonal entries [N s/m x3, N m s x3] (or a scalar) of *each* agent; the team's
         damping is sum_i K_D,i.
     gamma: natural adaptation gain of theta^_i [1/J] (``J(theta_dot) = gamma J B(-Y^T s) J``;
@@ -321,7 +321,7 @@ class DirectAgent(TeamMember):
 
 
 class DirectAdaptiveController(CompiledPolicy):
-    """The direct adaptive baseline of ref. [8] (SPEC 6) over the PettingZoo dicts.
+    """The direct adaptive baseline of ref. [8] (docs/mathematics.md, section 6) over the PettingZoo dicts.
 
     ``name`` is ``"direct"`` with projection (default) and ``"direct-noproj"`` without.
     ``diverged`` / ``divergence_reason`` (= ``alarm``): set if any agent's update was rejected
