@@ -2,7 +2,7 @@
 
 Agent i commands ``u_i_cmd = H(R, -r0_i) [Y(x, xdot, xddot_cmd, xdot_cmd) alpha_i theta0 - K_D,i s]``
 with ``theta0 = prior.theta`` and ``r0_i = prior.grasp[i]`` held fixed (no adaptation), and the
-same error signals and gains as :mod:`controllers.direct` (``s = xdot - xdot_cmd``, SPEC 4).
+same error signals and gains as :mod:`controllers.direct` (``s = xdot - xdot_cmd``, docs/mathematics.md section 6.1).
 
 One implementation: this is :class:`controllers.direct.DirectAdaptiveController` with adaptation
 switched off (packed gain ``G_ADAPT = 0``, which makes :func:`controllers.direct.direct_update` a
