@@ -40,9 +40,9 @@ class CoopManipEnv(ParallelEnv, EzPickle):
     | State shape       | (13,) float64: ``[p(3), q w,x,y,z (4), v(3), w(3)]``         |
 
     **Description.** Full 6-DoF rigid-body dynamics on SE(3) of the object, written at the
-    measurement point P (SPEC 2), integrated by RK4 with the commands held over each control
+    measurement point P (docs/mathematics.md section 2), integrated by RK4 with the commands held over each control
     period ``dt``. Each agent applies a wrench at its grasp point through per-axis saturation and
-    a loss-of-effectiveness factor (SPEC 3). No gravity (free-flying robots).
+    a loss-of-effectiveness factor (docs/mathematics.md section 3). No gravity (free-flying robots).
 
     **Action space.** Agent i's commanded wrench ``u_i_cmd = [f_x, f_y, f_z, t_x, t_y, t_z]`` at
     its grasp point, inertial coordinates, in N and N m. With ``action_mode="normalized"`` the
