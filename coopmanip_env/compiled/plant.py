@@ -1,6 +1,7 @@
-"""The plant as pure compiled functions: sensing, tracking errors, one control step (SPEC 2-4).
+"""The plant as pure compiled functions: sensing, tracking errors, one control step
+(docs/mathematics.md, sections 2-4).
 
-Frames and units as in SPEC 1; the rigid body's state is the 13-vector ``[p, q(w,x,y,z), v, w]``
+Frames and units as in docs/mathematics.md section 1; the rigid body's state is the 13-vector ``[p, q(w,x,y,z), v, w]``
 of :mod:`coopmanip_env.dynamics`.
 
 One copy of the plant is a :class:`PlantArrays`: four packed float64 arrays whose layouts are
@@ -75,7 +76,7 @@ def tracking_errors(
     p: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray,
     p_ref: np.ndarray, R_ref: np.ndarray, v_ref: np.ndarray, w_ref: np.ndarray,
 ) -> tuple:
-    """SPEC 4 errors: p~ = p - p_ref, sigma~ = MRP(R R_ref^T) (|sigma~| <= 1), v~, w~ = w - R~ w_ref."""
+    """Errors of docs/mathematics.md section 4.1: p~ = p - p_ref, sigma~ = MRP(R R_ref^T) (|sigma~| <= 1), v~, w~ = w - R~ w_ref."""
     e = tracking_errors9(_vec3(p, 0), rot9(R), _vec3(v, 0), _vec3(w, 0), _vec3(p_ref, 0), rot9(R_ref), _vec3(v_ref, 0), _vec3(w_ref, 0))
     out = np.empty(12)
     for i in range(12):
