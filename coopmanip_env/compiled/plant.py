@@ -76,7 +76,7 @@ def tracking_errors(
     p: np.ndarray, R: np.ndarray, v: np.ndarray, w: np.ndarray,
     p_ref: np.ndarray, R_ref: np.ndarray, v_ref: np.ndarray, w_ref: np.ndarray,
 ) -> tuple:
-    """Errors of docs/mathematics.md section 4.1: p~ = p - p_ref, sigma~ = MRP(R R_ref^T) (|sigma~| <= 1), v~, w~ = w - R~ w_ref."""
+    """Errors of docs/mathematics.md#41-errors: p~ = p - p_ref, sigma~ = MRP(R R_ref^T) (|sigma~| <= 1), v~, w~ = w - R~ w_ref."""
     e = tracking_errors9(_vec3(p, 0), rot9(R), _vec3(v, 0), _vec3(w, 0), _vec3(p_ref, 0), rot9(R_ref), _vec3(v_ref, 0), _vec3(w_ref, 0))
     out = np.empty(12)
     for i in range(12):
