@@ -13,8 +13,9 @@ Measured (wall clock; medians over repetitions, with the spread where it says so
    ``obs = env.step(policy(obs))``, and controllers.runner.simulate_api, which also records the
    metrics and traces), the compiled runner (simulate) and the batched compiled runner
    (simulate_batch), per core;
-4. stable-baselines3 PPO training steps/s on the batched env and on Pendulum-v1 (same PPO
-   settings, same number of parallel environments);
+4. stable-baselines3 PPO training steps/s on the batched env (baselines.rl.vec_env.CoopManipVecEnv,
+   centralized, the full observation) and on Pendulum-v1 (same PPO settings, same number of
+   parallel environments);
 5. first call: ``python -c "import coopmanip_env"``, and import + construct + reset + first step
    in a fresh process, with the numba cache as found (cached) and with an empty temporary
    NUMBA_CACHE_DIR (cold: everything compiled);
@@ -167,10 +168,9 @@ def bench_ppo(total_steps: int, n_envs: int) -> dict:
         from stable_baselines3.common.env_util import make_vec_env
     except ImportError as exc:
         return {"skipped": f"stable-baselines3 not available ({exc})"}
-    try:
-        from coopmanip_env.vector import make_sb3_vec_env
-    except ImportError:
-        return {"skipped": "coopmanip_env.vector not available"}
+    from baselines.rl.features import FULL_FIELDS
+    from baselines.rl.vec_env import CoopManipVecEnv
+
     torch.set_num_threads(1)
     n_steps = max(8, total_steps // (2 * n_envs))  # two rollouts
     kw = dict(n_steps=n_steps, batch_size=64, n_epochs=10, seed=0, device="cpu", verbose=0)
@@ -183,7 +183,10 @@ def bench_ppo(total_steps: int, n_envs: int) -> dict:
         model.learn(total_steps, reset_num_timesteps=False)
         return total_steps / (time.perf_counter() - t0)
 
-    make_ours = lambda: make_sb3_vec_env("paper-1", n_envs, action_mode="normalized", max_cycles=500)  # noqa: E731
+    def make_ours() -> CoopManipVecEnv:
+        # the environment's own observation, normalized actions (the RL interface), 500-step episodes
+        return CoopManipVecEnv("paper-1", n_envs, fields=FULL_FIELDS, max_cycles=500)
+
     ours = run(make_ours)
     pend = run(lambda: make_vec_env("Pendulum-v1", n_envs=n_envs, seed=0))
     # the same learner on a VecEnv of the same spaces that computes nothing: what PPO itself costs
