@@ -60,7 +60,7 @@ TARGETS = {
 
 def _median_spread(ts: np.ndarray) -> dict:
     p10, p50, p90 = np.percentile(ts, [10, 50, 90])
-    return {"median": float(p50), "p10": float(p10), "p90": float(p90), "n": int(len(ts))}
+    return {"median": float(p50), "p10": float(p10), "p90": float(p90), "n": len(ts)}
 
 
 # ------------------------------------------------------------------------------------------
@@ -95,7 +95,7 @@ def bench_batched(sizes: tuple, parallel: bool, budget_s: float) -> dict:
         ts = np.array(ts)
         med = float(np.median(ts))
         out[B] = {"steps_per_s": B / med, "step_us": med * 1e6, "p10_steps_per_s": B / float(np.percentile(ts, 90)),
-                  "p90_steps_per_s": B / float(np.percentile(ts, 10)), "repeats": int(len(ts))}
+                  "p90_steps_per_s": B / float(np.percentile(ts, 10)), "repeats": len(ts)}
     return out
 
 

@@ -5,21 +5,21 @@ Grasp map ``H(R, r)``, saturation and loss of effectiveness (``Lambda sat(u)`` o
 the compiled kernels of :mod:`coopmanip_env.compiled.actuation`.
 """
 
-from coopmanip_env.compiled.actuation import (  # noqa: F401
+from coopmanip_env.compiled.actuation import (
     SATURATION_MODES,
-    grasp_map,
-    actuate1,
-    actuate_rows,
-    actuate,
-    rho_from,
-    Y_rho,
-    Y_rho_T_into,
     Hbar,
     Hbar_mv_into,
-    Hbar_solve_into,
     Hbar_solve,
+    Hbar_solve_into,
     Y_r,
     Y_r_T_into,
+    Y_rho,
+    Y_rho_T_into,
+    actuate,
+    actuate1,
+    actuate_rows,
+    grasp_map,
+    rho_from,
 )
 
 __all__ = [

@@ -29,7 +29,8 @@ PettingZoo parallel environment (``rec.record(infos)`` after each ``env.step``).
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 

@@ -48,7 +48,8 @@ threads share nothing they write. Results are identical to the serial step (a te
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import gymnasium
 import numpy as np

@@ -15,9 +15,9 @@ import pathlib
 import numpy as np
 
 import coopmanip_env
+from coopmanip_env.compiled.plant import tracking_errors
 from coopmanip_env.metrics import MetricsRecorder
 from coopmanip_env.observation import OBS
-from coopmanip_env.compiled.plant import tracking_errors
 from coopmanip_env.scenario import grasp_points_on_faces
 
 

@@ -20,7 +20,8 @@ Example::
 
 from __future__ import annotations
 
-from typing import Iterable, NamedTuple, Sequence, Union
+from collections.abc import Iterable, Sequence
+from typing import NamedTuple, Union
 
 import numpy as np
 
@@ -52,7 +53,7 @@ class Block(NamedTuple):
         """``slice(offset, stop)``."""
         return slice(self.offset, self.offset + self.size)
 
-    def shifted(self, by: int) -> "Block":
+    def shifted(self, by: int) -> Block:
         """The same block ``by`` entries further on (a block of a nested layout)."""
         return Block(self.offset + int(by), self.size, self.rows, self.cols)
 

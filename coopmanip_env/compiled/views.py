@@ -72,10 +72,10 @@ def _register_views() -> None:
     except ImportError:  # a numba that moved these internals: ordinary slicing (same results, slower)
         make_array = populate_array = None
 
-    def _c_array(a, ndim):  # noqa: ANN001, ANN202
+    def _c_array(a, ndim):
         return make_array is not None and isinstance(a, types.Array) and a.ndim == ndim and a.layout == "C"
 
-    def _build(context, builder, aryty, ary_val, retty, off, shape, inner):  # noqa: ANN001, ANN202
+    def _build(context, builder, aryty, ary_val, retty, off, shape, inner):
         ary = make_array(aryty)(context, builder, ary_val)
         view = make_array(retty)(context, builder)
         itemsize = context.get_constant(types.intp, context.get_abi_sizeof(context.get_data_type(aryty.dtype)))
@@ -85,36 +85,36 @@ def _register_views() -> None:
         return view._getvalue()
 
     @intrinsic
-    def _matrix(typingctx, a, offset, rows, cols):  # noqa: ANN001, ARG001
+    def _matrix(typingctx, a, offset, rows, cols):
         if not _c_array(a, 1):
             return None
         retty = types.Array(a.dtype, 2, "C")
 
-        def codegen(context, builder, sig, args):  # noqa: ANN001, ANN202
+        def codegen(context, builder, sig, args):
             off, nr, nc = (context.cast(builder, v, t, types.intp) for v, t in zip(args[1:], sig.args[1:]))
             return _build(context, builder, sig.args[0], args[0], retty, off, [nr, nc], nc)
 
         return retty(a, offset, rows, cols), codegen
 
     @intrinsic
-    def _vector(typingctx, a, offset, n):  # noqa: ANN001, ARG001
+    def _vector(typingctx, a, offset, n):
         if not _c_array(a, 1):
             return None
         retty = types.Array(a.dtype, 1, "C")
 
-        def codegen(context, builder, sig, args):  # noqa: ANN001, ANN202
+        def codegen(context, builder, sig, args):
             off, nn = (context.cast(builder, v, t, types.intp) for v, t in zip(args[1:], sig.args[1:]))
             return _build(context, builder, sig.args[0], args[0], retty, off, [nn], None)
 
         return retty(a, offset, n), codegen
 
     @intrinsic
-    def _row(typingctx, A, i):  # noqa: ANN001, ARG001
+    def _row(typingctx, A, i):
         if not _c_array(A, 2):
             return None
         retty = types.Array(A.dtype, 1, "C")
 
-        def codegen(context, builder, sig, args):  # noqa: ANN001, ANN202
+        def codegen(context, builder, sig, args):
             ary = make_array(sig.args[0])(context, builder, args[0])
             ncols = cgutils.unpack_tuple(builder, ary.shape, 2)[1]
             ii = context.cast(builder, args[1], sig.args[1], types.intp)
@@ -124,53 +124,53 @@ def _register_views() -> None:
 
     if CHECKED:  # ordinary (reference-counted) slicing after a range check
         @overload(matrix_view, inline="always")
-        def _matrix_view_checked(a, offset, rows, cols):  # noqa: ANN001, ANN202, ARG001
-            def impl(a, offset, rows, cols):  # noqa: ANN001, ANN202
+        def _matrix_view_checked(a, offset, rows, cols):
+            def impl(a, offset, rows, cols):
                 if offset < 0 or rows < 0 or cols < 0 or offset + rows * cols > a.shape[0]:
                     raise IndexError("matrix_view: block out of range")
                 return a[offset : offset + rows * cols].reshape((rows, cols))
             return impl
 
         @overload(vector_view, inline="always")
-        def _vector_view_checked(a, offset, n):  # noqa: ANN001, ANN202, ARG001
-            def impl(a, offset, n):  # noqa: ANN001, ANN202
+        def _vector_view_checked(a, offset, n):
+            def impl(a, offset, n):
                 if offset < 0 or n < 0 or offset + n > a.shape[0]:
                     raise IndexError("vector_view: block out of range")
                 return a[offset : offset + n]
             return impl
 
         @overload(row_view, inline="always")
-        def _row_view_checked(A, i):  # noqa: ANN001, ANN202, ARG001
-            def impl(A, i):  # noqa: ANN001, ANN202
+        def _row_view_checked(A, i):
+            def impl(A, i):
                 if i < 0 or i >= A.shape[0]:
                     raise IndexError("row_view: row out of range")
                 return A[i]
             return impl
     else:
         @overload(matrix_view, inline="always")
-        def _matrix_view_ol(a, offset, rows, cols):  # noqa: ANN001, ANN202, ARG001
+        def _matrix_view_ol(a, offset, rows, cols):
             if _c_array(a, 1):
                 return lambda a, offset, rows, cols: _matrix(a, offset, rows, cols)
             return lambda a, offset, rows, cols: a[offset : offset + rows * cols].reshape((rows, cols))
 
         @overload(vector_view, inline="always")
-        def _vector_view_ol(a, offset, n):  # noqa: ANN001, ANN202, ARG001
+        def _vector_view_ol(a, offset, n):
             if _c_array(a, 1):
                 return lambda a, offset, n: _vector(a, offset, n)
             return lambda a, offset, n: a[offset : offset + n]
 
         @overload(row_view, inline="always")
-        def _row_view_ol(A, i):  # noqa: ANN001, ANN202, ARG001
+        def _row_view_ol(A, i):
             if _c_array(A, 2):
                 return lambda A, i: _row(A, i)
             return lambda A, i: A[i]
 
     @overload(block_matrix, inline="always")
-    def _block_matrix_ol(a, blk):  # noqa: ANN001, ANN202, ARG001
+    def _block_matrix_ol(a, blk):
         return lambda a, blk: matrix_view(a, blk[0], blk[2], blk[3])
 
     @overload(block_vector, inline="always")
-    def _block_vector_ol(a, blk):  # noqa: ANN001, ANN202, ARG001
+    def _block_vector_ol(a, blk):
         return lambda a, blk: vector_view(a, blk[0], blk[1])
 
 

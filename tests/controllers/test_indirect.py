@@ -385,7 +385,7 @@ def test_stress_large_noise_and_gains_unsaturated():
 class PublicFace:
     """Everything a real agent knows about the environment: names, spaces, control period."""
 
-    __slots__ = ("possible_agents", "dt", "_act", "_obs")
+    __slots__ = ("_act", "_obs", "dt", "possible_agents")
 
     def __init__(self, env: CoopManipEnv) -> None:
         self.possible_agents = list(env.possible_agents)

@@ -14,7 +14,25 @@ import pytest
 import scipy.linalg as sla
 from scipy.spatial.transform import Rotation
 
-from coopmanip_env.compiled.dynamics import PSEUDO_INERTIA_BASIS, STATE_DIM, com_form, coriolis_matrix, forward_dynamics, inertia_matrix, integrate, is_physically_consistent, mass_matrix, physical_from_theta, pseudo_inertia, regressor, rk4_step, state_derivative, theta_from_physical, theta_from_pseudo_inertia, total_wrench
+from coopmanip_env.compiled.dynamics import (
+    PSEUDO_INERTIA_BASIS,
+    STATE_DIM,
+    com_form,
+    coriolis_matrix,
+    forward_dynamics,
+    inertia_matrix,
+    integrate,
+    is_physically_consistent,
+    mass_matrix,
+    physical_from_theta,
+    pseudo_inertia,
+    regressor,
+    rk4_step,
+    state_derivative,
+    theta_from_physical,
+    theta_from_pseudo_inertia,
+    total_wrench,
+)
 
 pytestmark = pytest.mark.kernel  # also run as plain Python and with checked views: tests/test_checked_kernels.py
 

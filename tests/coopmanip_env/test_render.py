@@ -7,8 +7,8 @@ import pickle
 import numpy as np
 import pytest
 
-from coopmanip_env.render import Renderer
 from coopmanip_env.compiled.rotations import quat_to_rot
+from coopmanip_env.render import Renderer
 from coopmanip_env.trajectory import Lemniscate
 
 SIDE = 1.0

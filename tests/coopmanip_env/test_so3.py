@@ -13,7 +13,17 @@ import scipy.linalg as sla
 from scipy.spatial.transform import Rotation
 
 from coopmanip_env.compiled.linalg import cross, inv3, mm, mtv, mv, skew
-from coopmanip_env.compiled.rotations import expm_so3, mrp_G, mrp_to_rot, quat_exp, quat_mul, quat_to_rot, rot_to_mrp, rot_to_quat, rot_z
+from coopmanip_env.compiled.rotations import (
+    expm_so3,
+    mrp_G,
+    mrp_to_rot,
+    quat_exp,
+    quat_mul,
+    quat_to_rot,
+    rot_to_mrp,
+    rot_to_quat,
+    rot_z,
+)
 
 pytestmark = pytest.mark.kernel  # also run as plain Python and with checked views: tests/test_checked_kernels.py
 
