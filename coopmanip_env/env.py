@@ -280,11 +280,6 @@ class CoopManipEnv(ParallelEnv, EzPickle):
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
 
-    # -- read by tests/baselines/test_rl_faces.py until it uses the public ``efficiency`` ---------
-    @property
-    def _lam(self) -> np.ndarray:
-        return self._sim.efficiency
-
 
 _F64 = np.dtype(np.float64)
 

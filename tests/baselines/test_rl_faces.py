@@ -118,7 +118,7 @@ def test_domain_randomization_draws_faults_and_masses_reproducibly():
     ev = env.config.faults[0]
     while env.agents:
         env.step({a: np.zeros(6) for a in env.possible_agents})
-    assert np.allclose(env.env._lam[ev.agent], ev.efficiency)
+    assert np.allclose(env.env.efficiency[ev.agent], ev.efficiency)
 
 
 def test_domain_randomization_round_trips_through_a_dict():
