@@ -131,7 +131,8 @@ def _rtf(sim_s: float, wall_s: float) -> dict:
     return {"rtf": sim_s / wall_s, "sim_s": sim_s, "wall_s": wall_s}
 
 
-def bench_closed_loop(controllers: tuple, api_duration: float, compiled_duration: float, batch_seeds: int, parallel: bool) -> dict:
+def bench_closed_loop(controllers: tuple, api_duration: float, compiled_duration: float, batch_seeds: int,
+                      parallel: bool) -> dict:
     from controllers import runner
     from coopmanip_env._threads import thread_count
 
@@ -143,12 +144,12 @@ def bench_closed_loop(controllers: tuple, api_duration: float, compiled_duration
         res = {
             "api": _rtf(api_duration, float(np.median([_user_loop(ctrl, rep, api_duration) for rep in range(3)]))),
             "api_recorded": _rtf(api_duration, _median_wall(
-                lambda rep: runner.simulate_api("paper-3", ctrl, seed=rep, duration=api_duration), 3)),
+                lambda rep, ctrl=ctrl: runner.simulate_api("paper-3", ctrl, seed=rep, duration=api_duration), 3)),
             "compiled": _rtf(compiled_duration, _median_wall(
-                lambda rep: runner.simulate("paper-3", ctrl, seed=rep, duration=compiled_duration), 3)),
+                lambda rep, ctrl=ctrl: runner.simulate("paper-3", ctrl, seed=rep, duration=compiled_duration), 3)),
         }
-        wall = _median_wall(lambda rep: runner.simulate_batch("paper-3", ctrl, seeds=list(range(batch_seeds)),
-                                                              duration=compiled_duration, parallel=parallel), 2)
+        wall = _median_wall(lambda rep, ctrl=ctrl: runner.simulate_batch("paper-3", ctrl, seeds=list(range(batch_seeds)),
+                                                                         duration=compiled_duration, parallel=parallel), 2)
         cores = thread_count(parallel)
         batch = _rtf(batch_seeds * compiled_duration, wall)
         batch.update(rtf_per_core=batch["rtf"] / cores, seeds=batch_seeds, sim_s=compiled_duration, cores=cores)
@@ -276,11 +277,13 @@ def bench_first_call(cold: bool) -> dict:
         ts.append(time.perf_counter() - t0)
     out["python_import_s"] = float(np.median(ts))  # interpreter start included
     imp, ctor, reset, step = _subprocess(FIRST_CALL, None)
-    out["cached"] = {"import_s": imp, "construct_s": ctor, "reset_s": reset, "step_s": step, "total_s": imp + ctor + reset + step}
+    out["cached"] = {"import_s": imp, "construct_s": ctor, "reset_s": reset, "step_s": step,
+                     "total_s": imp + ctor + reset + step}
     if cold:
         with tempfile.TemporaryDirectory() as tmp:
             imp, ctor, reset, step = _subprocess(FIRST_CALL, tmp)
-            out["cold"] = {"import_s": imp, "construct_s": ctor, "reset_s": reset, "step_s": step, "total_s": imp + ctor + reset + step}
+            out["cold"] = {"import_s": imp, "construct_s": ctor, "reset_s": reset, "step_s": step,
+                           "total_s": imp + ctor + reset + step}
             try:
                 vec, ind, dire = _subprocess(FIRST_VECTOR_AND_RUNNER, tmp)
                 out["cold"].update({"vector_env_s": vec, "runner_indirect_s": ind, "runner_direct_s": dire})
@@ -351,7 +354,7 @@ def _numpy_peer_derivative1(x, m, r_b, Ic, Ic_inv, grasp, wrench):
     w = x[10:13]
     f = wrench[:, 0:3].sum(axis=0)
     t = wrench[:, 3:6].sum(axis=0)
-    for arm, fi in zip(grasp @ R.T, wrench[:, 0:3]):
+    for arm, fi in zip(grasp @ R.T, wrench[:, 0:3], strict=True):
         t = t + _cross1(arm, fi)
     c = R @ r_b
     t_c = t - _cross1(c, f)
@@ -446,7 +449,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--no-ppo", action="store_true", help="skip the SB3 PPO comparison")
     ap.add_argument("--no-cold", action="store_true", help="skip the cold-compile subprocess (30-90 s)")
     ap.add_argument("--parallel", action="store_true", help="also measure the batch runner with parallel=True")
-    ap.add_argument("--json", default=str(HERE / "results.json"), help="where to write the results (default benchmarks/results.json)")
+    ap.add_argument("--json", default=str(HERE / "results.json"),
+                    help="where to write the results (default benchmarks/results.json)")
     args = ap.parse_args(argv)
     q = args.quick
     t_start = time.perf_counter()
@@ -458,12 +462,14 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"  PettingZoo step: {res['pettingzoo_step_us']['median']:.1f} us", flush=True)
     sizes = (1, 64, 1024, 4096)
     # "parallel": one thread per CPU (BatchedCoopManip(parallel=True)), the way to use the machine
-    res["batched"] = {"serial": bench_batched(sizes, False, 1.0 if q else 3.0), "parallel": bench_batched(sizes, True, 1.0 if q else 3.0)}
+    res["batched"] = {"serial": bench_batched(sizes, False, 1.0 if q else 3.0),
+                      "parallel": bench_batched(sizes, True, 1.0 if q else 3.0)}
     print("  batched env done", flush=True)
     res["closed_loop"] = bench_closed_loop(("indirect", "direct"), 5.0 if q else 20.0, 40.0 if q else 260.0, 2 if q else 4, False)
     if args.parallel:
         res["closed_loop_parallel_batch"] = {
-            c: bench_closed_loop((c,), 1.0, 40.0 if q else 260.0, 2 if q else 4, True)[c]["batch"] for c in ("indirect", "direct")}
+            c: bench_closed_loop((c,), 1.0, 40.0 if q else 260.0, 2 if q else 4, True)[c]["batch"]
+            for c in ("indirect", "direct")}
     print("  closed loop done", flush=True)
     res["ppo"] = {"skipped": "--no-ppo"} if args.no_ppo else bench_ppo(2048 if q else 4096, 8)
     print("  PPO done", flush=True)
@@ -518,18 +524,22 @@ def format_table(res: dict) -> str:
         row(f"paper-3 {ctrl}: public API [x real time]", d["api"]["rtf"], "rtf_api_indirect" if ctrl == "indirect" else None,
             f"{d['api']['sim_s']:.0f} s simulated, loop obs = env.step(policy(obs))")
         if "api_recorded" in d:
-            row(f"paper-3 {ctrl}: simulate_api [x real time]", d["api_recorded"]["rtf"], None, "the same loop + metrics and traces recorded")
-        row(f"paper-3 {ctrl}: compiled simulate [x real time]", d["compiled"]["rtf"], None, f"{d['compiled']['sim_s']:.0f} s simulated")
+            row(f"paper-3 {ctrl}: simulate_api [x real time]", d["api_recorded"]["rtf"], None,
+                "the same loop + metrics and traces recorded")
+        row(f"paper-3 {ctrl}: compiled simulate [x real time]", d["compiled"]["rtf"], None,
+            f"{d['compiled']['sim_s']:.0f} s simulated")
         b = d["batch"]
         row(f"paper-3 {ctrl}: simulate_batch per core [x real time]", b["rtf_per_core"],
-            "rtf_batch_per_core_indirect" if ctrl == "indirect" else None, f"{b['seeds']} seeds x {b['sim_s']:.0f} s, {b['cores']} core(s)")
+            "rtf_batch_per_core_indirect" if ctrl == "indirect" else None,
+            f"{b['seeds']} seeds x {b['sim_s']:.0f} s, {b['cores']} core(s)")
     for ctrl, b in res.get("closed_loop_parallel_batch", {}).items():
         row(f"paper-3 {ctrl}: simulate_batch(parallel) [x real time]", b["rtf"], None, f"per core {b['rtf_per_core']:.0f}")
     ppo = res["ppo"]
     if "skipped" in ppo:
         row("SB3 PPO", ppo["skipped"])
     else:
-        row("SB3 PPO on the batched env [steps/s]", ppo["coopmanip_steps_per_s"], None, f"{ppo['n_envs']} envs, {ppo['total_steps']} steps")
+        row("SB3 PPO on the batched env [steps/s]", ppo["coopmanip_steps_per_s"], None,
+            f"{ppo['n_envs']} envs, {ppo['total_steps']} steps")
         row("SB3 PPO on Pendulum-v1 [steps/s]", ppo["pendulum_steps_per_s"], None, "same PPO settings")
         row("  ratio batched env / Pendulum", ppo["ratio"], "ppo_ratio_vs_pendulum")
         if "null_env_steps_per_s" in ppo:

@@ -14,6 +14,7 @@ place), hence its own reference counts: the threads share nothing they write.
 from __future__ import annotations
 
 import inspect
+import itertools
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -43,7 +44,9 @@ def _parameter_names(kernel: Callable) -> list[str]:
 
 
 class ChunkRunner:
-    """Calls ``kernel(*args)`` on ``n_threads`` contiguous chunks of the first axis of every
+    """Runs a kernel on contiguous chunks of its array arguments, one chunk per thread.
+
+    ``kernel(*args)`` is called on ``n_threads`` contiguous chunks of the first axis of every
     array argument, except:
 
     - ``shared``: small arrays every chunk needs whole and writes (scratch) or reads: each chunk
@@ -73,7 +76,7 @@ class ChunkRunner:
         self.shared = self._positions(shared)
         self.whole = self._positions(whole)
         bounds = np.linspace(0, n_items, self.n_threads + 1).astype(int)
-        self.chunks = [slice(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        self.chunks = [slice(int(lo), int(hi)) for lo, hi in itertools.pairwise(bounds)]
         self._pool: ThreadPoolExecutor | None = None
 
     def _positions(self, which: Sequence[int | str]) -> frozenset:

@@ -64,6 +64,7 @@ class Trajectory(Protocol):
     """What the environment needs of a user trajectory."""
 
     def evaluate(self, t: float) -> Reference:  # pragma: no cover - protocol
+        """The reference of P at time ``t`` [s]: pose, velocity and acceleration (a :class:`Reference`)."""
         ...
 
 
@@ -437,7 +438,7 @@ def packed_reference(trajectory: Any, t: float) -> np.ndarray:
         raise TrajectoryError(f"{owner}.evaluate({t!r}) returned {len(fields)} fields, expected 6 (p, R, v, w, a, alpha)")
     out = np.empty(REF_DIM)
     o = 0
-    for (name, shape), val in zip(_SHAPES, fields):
+    for (name, shape), val in zip(_SHAPES, fields, strict=True):
         try:
             arr = np.asarray(val, dtype=np.float64)
         except (TypeError, ValueError) as exc:

@@ -61,7 +61,8 @@ from coopmanip_env.simulator import MIN_COPIES_PER_THREAD, NOISE_BLOCK, BatchedS
 __all__ = ["BatchedCoopManip", "CoopManipVectorEnv", "NOISE_BLOCK", "MIN_COPIES_PER_THREAD"]
 
 
-def _as_configs(scenario: Any, num_envs: int | None, configs: Sequence[ScenarioConfig] | None, overrides: dict) -> list[ScenarioConfig]:
+def _as_configs(scenario: Any, num_envs: int | None, configs: Sequence[ScenarioConfig] | None,
+                overrides: dict) -> list[ScenarioConfig]:
     if configs is not None:
         if overrides:
             raise ConfigError("pass either configs=[...] or scenario overrides, not both")
@@ -145,7 +146,8 @@ class CoopManipVectorEnv(gymnasium.vector.VectorEnv):
       continues each copy's stream; ``options={"reset_mask": (B,) bool}`` resets some copies.
     """
 
-    metadata = {"name": "coopmanip_v0_vector", "autoreset_mode": gymnasium.vector.AutoresetMode.NEXT_STEP}
+    # gymnasium's convention is a class attribute; __init__ gives each instance its own copy, so it is never mutated
+    metadata = {"name": "coopmanip_v0_vector", "autoreset_mode": gymnasium.vector.AutoresetMode.NEXT_STEP}  # noqa: RUF012
 
     def __init__(
         self,
@@ -172,6 +174,8 @@ class CoopManipVectorEnv(gymnasium.vector.VectorEnv):
         return obs.reshape(self.num_envs, -1)
 
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """Reset every copy, or with ``options={"reset_mask": (B,) bool}`` the masked ones (``seed``: class
+        docstring): the observations (B, N * OBS_DIM) float64 and an empty info dict."""
         core = self.core
         if options and "reset_mask" in options:
             mask = np.asarray(options["reset_mask"])
@@ -192,6 +196,8 @@ class CoopManipVectorEnv(gymnasium.vector.VectorEnv):
         return self._flat(obs), {}
 
     def step(self, actions: Any) -> tuple:
+        """Step every copy with ``actions`` (B, N * 6): obs (B, N * OBS_DIM), rewards, terminated and truncated
+        (B,), infos (class docstring); ended copies reset as ``autoreset_mode`` says."""
         if not self._started:
             raise RuntimeError("call reset() before step()")
         core = self.core
@@ -226,5 +232,6 @@ class CoopManipVectorEnv(gymnasium.vector.VectorEnv):
         return self._flat(obs), rewards, terminated, truncated, infos
 
     def close(self, **kwargs: Any) -> None:
+        """Stop the core's worker threads."""
         self.core.close()
         self.closed = True

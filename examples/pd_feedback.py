@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> dict:
     obs, infos = env.reset(seed=args.seed)
     rec = MetricsRecorder(env.config.dt)
     while env.agents:
-        obs, rewards, terms, truncs, infos = env.step(pd_actions(obs, grasp, mass=90.0, inertia=15.0))
+        obs, _rewards, _terms, _truncs, infos = env.step(pd_actions(obs, grasp, mass=90.0, inertia=15.0))
         rec.record(infos)
     m = rec.metrics()
     out = pathlib.Path(args.out)

@@ -397,7 +397,8 @@ def body_tuple(m: float, r_b: np.ndarray, Ic: np.ndarray, Ic_inv: np.ndarray) ->
         m,
         (r_b[0], r_b[1], r_b[2]),
         (Ic[0, 0], Ic[0, 1], Ic[0, 2], Ic[1, 0], Ic[1, 1], Ic[1, 2], Ic[2, 0], Ic[2, 1], Ic[2, 2]),
-        (Ic_inv[0, 0], Ic_inv[0, 1], Ic_inv[0, 2], Ic_inv[1, 0], Ic_inv[1, 1], Ic_inv[1, 2], Ic_inv[2, 0], Ic_inv[2, 1], Ic_inv[2, 2]),
+        (Ic_inv[0, 0], Ic_inv[0, 1], Ic_inv[0, 2], Ic_inv[1, 0], Ic_inv[1, 1], Ic_inv[1, 2],
+         Ic_inv[2, 0], Ic_inv[2, 1], Ic_inv[2, 2]),
     )
 
 
@@ -448,7 +449,8 @@ ZERO_LOAD = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.
 
 
 @njit_inline
-def load_add(load: tuple, g0: float, g1: float, g2: float, f0: float, f1: float, f2: float, t0: float, t1: float, t2: float) -> tuple:
+def load_add(load: tuple, g0: float, g1: float, g2: float, f0: float, f1: float, f2: float,
+             t0: float, t1: float, t2: float) -> tuple:
     """``load`` (:func:`grasp_load`) plus one agent: grasp point g (body axes) and wrench [f; t]."""
     F0, F1, F2, T0, T1, T2, K00, K01, K02, K10, K11, K12, K20, K21, K22 = load
     return (F0 + f0, F1 + f1, F2 + f2, T0 + t0, T1 + t1, T2 + t2,
@@ -506,7 +508,8 @@ def forward_dynamics(
     """
     tau = (tau_p[0], tau_p[1], tau_p[2], tau_p[3], tau_p[4], tau_p[5])
     acc = np.empty(6)
-    acc[0], acc[1], acc[2], acc[3], acc[4], acc[5] = accelerations9(rot9(R), w[0], w[1], w[2], tau, body_tuple(m, r_b, Ic, Ic_inv))
+    acc[0], acc[1], acc[2], acc[3], acc[4], acc[5] = accelerations9(rot9(R), w[0], w[1], w[2], tau,
+                                                                    body_tuple(m, r_b, Ic, Ic_inv))
     return acc[0:3], acc[3:6]
 
 
@@ -515,7 +518,8 @@ def total_wrench(R: np.ndarray, grasp: np.ndarray, delivered: np.ndarray) -> np.
     """tau_p (6,) = sum_i H(R, r_i) tau_i for delivered grasp wrenches (N, 6) at grasp (N, 3)."""
     g = np.ascontiguousarray(grasp).ravel()
     tau = np.empty(6)
-    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = wrench_from_load(rot9(R), grasp_load(g, 0, np.ascontiguousarray(delivered).ravel(), 0, delivered.shape[0]))
+    load = grasp_load(g, 0, np.ascontiguousarray(delivered).ravel(), 0, delivered.shape[0])
+    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = wrench_from_load(rot9(R), load)
     return tau
 
 
@@ -548,7 +552,8 @@ def state_derivative(
     """
     dx = np.empty(13)
     g = np.ascontiguousarray(grasp).ravel()
-    state_derivative_at(x, 0, body_tuple(m, r_b, Ic, Ic_inv), grasp_load(g, 0, np.ascontiguousarray(delivered).ravel(), 0, delivered.shape[0]), dx, 0)
+    load = grasp_load(g, 0, np.ascontiguousarray(delivered).ravel(), 0, delivered.shape[0])
+    state_derivative_at(x, 0, body_tuple(m, r_b, Ic, Ic_inv), load, dx, 0)
     return dx
 
 

@@ -21,14 +21,14 @@ Example::
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import NamedTuple, Union
+from typing import NamedTuple
 
 import numpy as np
 
 __all__ = ["Block", "Layout", "Shape"]
 
 #: A block's shape: n (a vector) or (rows, cols) (a row-major matrix).
-Shape = Union[int, Sequence[int]]
+Shape = int | Sequence[int]
 
 
 class Block(NamedTuple):

@@ -91,7 +91,7 @@ def _register_views() -> None:
         retty = types.Array(a.dtype, 2, "C")
 
         def codegen(context, builder, sig, args):
-            off, nr, nc = (context.cast(builder, v, t, types.intp) for v, t in zip(args[1:], sig.args[1:]))
+            off, nr, nc = (context.cast(builder, v, t, types.intp) for v, t in zip(args[1:], sig.args[1:], strict=True))
             return _build(context, builder, sig.args[0], args[0], retty, off, [nr, nc], nc)
 
         return retty(a, offset, rows, cols), codegen
@@ -103,7 +103,7 @@ def _register_views() -> None:
         retty = types.Array(a.dtype, 1, "C")
 
         def codegen(context, builder, sig, args):
-            off, nn = (context.cast(builder, v, t, types.intp) for v, t in zip(args[1:], sig.args[1:]))
+            off, nn = (context.cast(builder, v, t, types.intp) for v, t in zip(args[1:], sig.args[1:], strict=True))
             return _build(context, builder, sig.args[0], args[0], retty, off, [nn], None)
 
         return retty(a, offset, n), codegen

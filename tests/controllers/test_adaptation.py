@@ -8,6 +8,8 @@ geodesic with scipy's sqrtm/expm, the projection with an explicit 10x10 gain Gam
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -83,7 +85,7 @@ def B_by_solve(c: np.ndarray) -> np.ndarray:
     """The symmetric B with tr(B E_a) = c_a, by solving for its 10 upper-triangular entries."""
     iu = np.triu_indices(4)
     A = np.empty((10, 10))
-    for col, (i, j) in enumerate(zip(*iu)):
+    for col, (i, j) in enumerate(zip(*iu, strict=True)):
         Bu = np.zeros((4, 4))
         Bu[i, j] = Bu[j, i] = 1.0
         A[:, col] = [np.trace(Bu @ E) for E in E_REFERENCE]
@@ -209,7 +211,7 @@ def test_geodesic_first_order_is_euler(rng):
     v /= np.linalg.norm(v)
     errs = [np.linalg.norm(spd_geodesic_step(theta, v, dt) - (theta + dt * v)) for dt in (1e-2, 5e-3, 2.5e-3)]
     assert errs[0] < 1e-2 * 1e-2
-    for e1, e2 in zip(errs, errs[1:]):
+    for e1, e2 in itertools.pairwise(errs):
         assert 3.8 < e1 / e2 < 4.2
 
 
@@ -252,7 +254,7 @@ def test_geodesic_cap_is_the_same_geodesic_shortened(rng):
 def test_geodesic_rejects_inconsistent_theta():
     theta = cube_theta()
     theta[0] = -1.0
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="not positive definite"):
         spd_geodesic_step(theta, np.zeros(10), 0.1)
 
 
@@ -530,10 +532,13 @@ def test_theta_step_from_outside_does_not_go_further_out(rng):
     theta = cube_theta()
     theta[0] = box.hi[0] + 3 * box.eps[0]  # mass estimate beyond the enlarged box, J still PD
     assert is_physically_consistent(theta)
+
+    def viol(t: np.ndarray) -> float:
+        return np.max(np.maximum((t - box.hi - box.eps) / box.eps, (box.lo - box.eps - t) / box.eps))
+
     for _ in range(20):
         v = rng.normal(size=10) * 100
         out = theta_step(theta, v, 0.1, box.lo, box.hi, box.eps)
-        viol = lambda t: np.max(np.maximum((t - box.hi - box.eps) / box.eps, (box.lo - box.eps - t) / box.eps))
         assert viol(out) <= viol(theta) + 1e-12
         assert is_physically_consistent(out)
 
@@ -576,7 +581,7 @@ def test_parameter_box_validation():
     ok = dict(lo=np.zeros(3), hi=np.ones(3), eps=0.1)
     box = ParameterBox(**ok)
     assert box.eps.shape == (3,) and box.dim == 3
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         box.lo[0] = 5.0  # read-only
     bad = [
         (dict(ok, lo=np.zeros((3, 1))), "lo"),
@@ -632,7 +637,7 @@ def assert_scratch_only(kernel, make_args, size: int, outputs) -> None:
         assert np.all(buf[size:] == SENTINEL), f"{kernel}: wrote past its declared scratch of {size}"
         results.append([np.array(o, copy=True) for o in outputs(args)])
     for other in results[1:]:
-        for a, b in zip(results[0], other):
+        for a, b in zip(results[0], other, strict=True):
             assert np.array_equal(a, b, equal_nan=True), f"{kernel}: depends on the scratch's previous content"
 
 

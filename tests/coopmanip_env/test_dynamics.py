@@ -89,7 +89,7 @@ def cloud(seed, n=12, spread=0.5, offset=(0.1, -0.2, -0.5)):
 
 def theta_of_cloud(m, r):
     """theta by first principles: mass, first moment, inertia about P."""
-    I = sum(mk * (rk @ rk * np.eye(3) - np.outer(rk, rk)) for mk, rk in zip(m, r))
+    I = sum(mk * (rk @ rk * np.eye(3) - np.outer(rk, rk)) for mk, rk in zip(m, r, strict=True))
     h = (m[:, None] * r).sum(axis=0)
     return np.array([m.sum(), *h, I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[1, 2], I[0, 2]])
 
@@ -258,7 +258,7 @@ def test_pseudo_inertia_is_the_second_moment_of_the_mass():
     for seed in range(10):
         m, r = cloud(seed)
         theta = theta_of_cloud(m, r)
-        J2 = sum(mk * np.outer(np.r_[rk, 1.0], np.r_[rk, 1.0]) for mk, rk in zip(m, r))
+        J2 = sum(mk * np.outer(np.r_[rk, 1.0], np.r_[rk, 1.0]) for mk, rk in zip(m, r, strict=True))
         J = pseudo_inertia(theta)
         np.testing.assert_allclose(J, J2, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(J, J_spec(theta), atol=1e-12)
@@ -299,7 +299,7 @@ def test_theta_from_physical_first_principles_and_round_trip():
         m, r = cloud(seed)
         mass = m.sum()
         com = (m[:, None] * r).sum(axis=0) / mass
-        Ic = sum(mk * ((rk - com) @ (rk - com) * np.eye(3) - np.outer(rk - com, rk - com)) for mk, rk in zip(m, r))
+        Ic = sum(mk * ((rk - com) @ (rk - com) * np.eye(3) - np.outer(rk - com, rk - com)) for mk, rk in zip(m, r, strict=True))
         theta = theta_from_physical(mass, com, Ic)
         np.testing.assert_allclose(theta, theta_of_cloud(m, r), rtol=1e-12, atol=1e-12)
         mass2, com2, Ic2 = physical_from_theta(theta)
@@ -335,7 +335,7 @@ def test_total_wrench_is_the_sum_of_grasp_maps():
     grasp = rng.normal(size=(5, 3))
     delivered = rng.normal(size=(5, 6))
     ref = np.zeros(6)
-    for r, d in zip(grasp, delivered):
+    for r, d in zip(grasp, delivered, strict=True):
         H = np.eye(6)
         H[3:, :3] = sk(R @ r)
         ref += H @ d
@@ -416,7 +416,8 @@ def test_free_tumble_conserves_energy_and_momenta():
     for _ in range(10):
         x = integrate(x, 200.0, 20000, *body, grasp, zero)
         E, P, L = _invariants(x, TUMBLE_THETA)
-        max_dev = np.maximum(max_dev, [abs(E - E0) / E0, np.linalg.norm(P - P0) / np.linalg.norm(P0), np.linalg.norm(L - L0) / np.linalg.norm(L0)])
+        max_dev = np.maximum(max_dev, [abs(E - E0) / E0, np.linalg.norm(P - P0) / np.linalg.norm(P0),
+                                       np.linalg.norm(L - L0) / np.linalg.norm(L0)])
     assert max_dev[0] < 1e-9, f"kinetic energy drift {max_dev[0]:.2e}"
     assert max_dev[1] < 1e-9, f"linear momentum drift {max_dev[1]:.2e}"
     assert max_dev[2] < 1e-9, f"angular momentum drift {max_dev[2]:.2e}"

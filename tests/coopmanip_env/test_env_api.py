@@ -80,13 +80,13 @@ def test_render(n, faults):
 
 def test_observations_in_space_and_dtype_over_an_episode():
     env = coopmanip_v0.parallel_env("paper-3", **_kwargs(4, True, True))
-    obs, infos = env.reset(seed=3)
+    obs, _ = env.reset(seed=3)
     steps = 0
     while env.agents:
         for a, o in obs.items():
             assert o.dtype == np.float64 and o.shape == (OBS_DIM,)
             assert env.observation_space(a).contains(o)
-        obs, rewards, terms, truncs, infos = env.step({a: env.action_space(a).sample() for a in env.agents})
+        obs, rewards, terms, truncs, _infos = env.step({a: env.action_space(a).sample() for a in env.agents})
         steps += 1
         for a in env.possible_agents:
             assert isinstance(rewards[a], float) and rewards[a] <= 0.0
@@ -158,7 +158,7 @@ def test_pickle_round_trip(scenario):
 def test_render_without_mode_warns_and_returns_none():
     env = coopmanip_v0.parallel_env(duration=1.0)
     env.reset(seed=0)
-    with pytest.warns(UserWarning):
+    with pytest.warns(UserWarning, match="without a render_mode"):
         assert env.render() is None
 
 
@@ -174,7 +174,7 @@ def test_bad_constructor_arguments():
 def test_max_cycles_caps_the_horizon_as_truncation():
     env = coopmanip_v0.parallel_env("paper-1", max_cycles=7, duration=1.0)
     env.reset(seed=0)
-    for k in range(7):
+    for _ in range(7):
         _, _, terms, truncs, _ = env.step({a: np.zeros(6) for a in env.agents})
     assert all(truncs.values()) and not any(terms.values()) and env.agents == []
     assert env.time == pytest.approx(0.07)

@@ -139,7 +139,7 @@ EDGE = np.array([
 
 def test_paper3_saturation_clips_per_axis_exactly_at_half():
     env = coopmanip_v0.parallel_env("paper-3", duration=1.0, sensor_noise_std=0.0)
-    obs, _ = env.reset(seed=0)
+    env.reset(seed=0)
     x0 = env.state()
     _, _, _, _, infos = env.step(_acts(env, EDGE))
     ref = np.clip(EDGE, -LIM, LIM)

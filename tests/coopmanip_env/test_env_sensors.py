@@ -28,7 +28,7 @@ def _R_true(x):
 def test_obs_slices_cover_the_vector_exactly_once():
     assert isinstance(OBS, ObservationLayout)
     covered = np.zeros(OBS_DIM, dtype=int)
-    for name, sl in OBS.slices.items():
+    for sl in OBS.slices.values():
         assert sl.step in (None, 1)
         covered[sl] += 1
     np.testing.assert_array_equal(covered, 1)
@@ -59,13 +59,14 @@ def test_obs_get_and_unpack():
 # ----------------------------------------------------------------------------------------
 def test_zero_noise_measures_the_true_state_and_the_reference():
     env = coopmanip_v0.parallel_env("paper-1", duration=3.0, sensor_noise_std=0.0,
-                                    initial_pose_offset=(0.1, -0.05, 0.02, 0.1, 0.0, -0.2), initial_twist=(0.01, 0, 0, 0, 0.02, 0))
+                                    initial_pose_offset=(0.1, -0.05, 0.02, 0.1, 0.0, -0.2),
+                                    initial_twist=(0.01, 0, 0, 0, 0.02, 0))
     traj = env.config.trajectory
     dt = env.config.dt
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     rows, states = [], []
-    for k in range(150):
+    for _ in range(150):
         rows.append(np.stack([obs[a] for a in env.possible_agents]))
         states.append(env.state())
         obs = env.step({a: rng.normal(size=6) for a in env.possible_agents})[0]
@@ -79,7 +80,8 @@ def test_zero_noise_measures_the_true_state_and_the_reference():
         np.testing.assert_allclose(OBS.get(oi, "R"), Rotation.from_quat(x[:, 3:7], scalar_first=True).as_matrix(), atol=1e-15)
         np.testing.assert_array_equal(OBS.get(oi, "v"), x[:, 7:10])
         np.testing.assert_array_equal(OBS.get(oi, "w"), x[:, 10:13])
-        for name, field in (("p_ref", "p"), ("R_ref", "R"), ("v_ref", "v"), ("w_ref", "w"), ("a_ref", "a"), ("alpha_ref", "alpha")):
+        for name, field in (("p_ref", "p"), ("R_ref", "R"), ("v_ref", "v"), ("w_ref", "w"), ("a_ref", "a"),
+                            ("alpha_ref", "alpha")):
             np.testing.assert_allclose(OBS.get(oi, name), np.array([getattr(r, field) for r in refs]), atol=1e-12, err_msg=name)
     assert np.abs(x[-1, 7:13]).max() > 1e-3  # the body moved: the comparison is not at a fixed point
 

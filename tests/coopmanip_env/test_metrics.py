@@ -37,7 +37,7 @@ def _infos(k, t, pe, oe, delivered, commanded, names):
 
 
 def test_constant_force_fuel_is_force_squared_times_duration():
-    T = int(round(T_END / DT))
+    T = round(T_END / DT)
     t = np.arange(T) * DT
     d = np.zeros((T, 4, 6))
     d[:, 0, 0] = 2.0  # agent 1: 2 N along x for 10 s -> 4 N^2 * 10 s = 40 N^2 s

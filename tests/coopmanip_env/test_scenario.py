@@ -26,7 +26,7 @@ def _common(cfg):
     np.testing.assert_array_equal(cfg.efficiency0, np.ones((4, 6)))
     assert isinstance(cfg.trajectory, Lemniscate) and cfg.trajectory.turns == 3.0
     assert is_physically_consistent(cfg.theta)
-    m, com, Ic = physical_from_theta(cfg.theta)
+    m, com, _Ic = physical_from_theta(cfg.theta)
     assert m == cfg.mass
     np.testing.assert_allclose(com, cfg.com_offset, atol=1e-15)
     # grasps on the four side faces of the 1 m cube (P at the top face's centre), off the face
@@ -76,7 +76,7 @@ def test_presets_are_fresh_and_listed():
     assert set(PRESETS) == {"paper-1", "paper-2", "paper-3"}
     a, b = make_scenario("paper-1"), make_scenario("paper-1")
     assert a == b
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="read-only"):
         a.theta[0] = 1.0  # derived arrays are read-only
     with pytest.raises(ConfigError, match="paper-9"):
         make_scenario("paper-9")

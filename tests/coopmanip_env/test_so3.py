@@ -104,7 +104,7 @@ def test_rot_to_quat_round_trip_with_nonnegative_scalar():
 
 def test_quat_mul_composes_rotations_b_first():
     qs = _random_quats(100, 7)
-    for a, b in zip(qs[::2], qs[1::2]):
+    for a, b in zip(qs[::2], qs[1::2], strict=True):
         np.testing.assert_allclose(quat_to_rot(quat_mul(a, b)), quat_to_rot(a) @ quat_to_rot(b), atol=1e-14)
     # not commutative: the order matters
     a, b = qs[0], qs[1]

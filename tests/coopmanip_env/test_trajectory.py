@@ -127,7 +127,7 @@ def test_reference_types_and_shapes():
     r = TRAJ.evaluate(3.0)
     assert isinstance(r, Reference)
     assert isinstance(TRAJ, Trajectory)
-    for name, shape in zip(Reference._fields, ((3,), (3, 3), (3,), (3,), (3,), (3,))):
+    for name, shape in zip(Reference._fields, ((3,), (3, 3), (3,), (3,), (3,), (3,)), strict=True):
         assert getattr(r, name).shape == shape
     np.testing.assert_allclose(r.R @ r.R.T, np.eye(3), atol=1e-14)
     assert np.linalg.det(r.R) == pytest.approx(1.0)
@@ -271,7 +271,7 @@ def test_every_builtin_returns_a_proper_reference(name):
     for t in sample_times(traj):
         r = traj.evaluate(t)
         assert isinstance(r, Reference)
-        for field, shape in zip(Reference._fields, ((3,), (3, 3), (3,), (3,), (3,), (3,))):
+        for field, shape in zip(Reference._fields, ((3,), (3, 3), (3,), (3,), (3,), (3,)), strict=True):
             assert getattr(r, field).shape == shape and getattr(r, field).dtype == np.float64
         np.testing.assert_allclose(r.R @ r.R.T, np.eye(3), atol=1e-14)
         assert np.linalg.det(r.R) == pytest.approx(1.0)
@@ -287,7 +287,7 @@ def test_builtins_behave_like_values(name):
         assert other == traj and hash(other) == hash(traj)
         np.testing.assert_array_equal(other.packed, traj.packed)
         for t in sample_times(traj):
-            for x, y in zip(other.evaluate(t), traj.evaluate(t)):
+            for x, y in zip(other.evaluate(t), traj.evaluate(t), strict=True):
                 np.testing.assert_array_equal(x, y)
     with pytest.raises(AttributeError):
         traj.period = 1.0  # frozen

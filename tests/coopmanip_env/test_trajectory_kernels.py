@@ -200,7 +200,10 @@ def test_table_path_derivatives_match_differences():
     """Central differences over neighbouring rows of a fine table (spacing dt)."""
     dt, n = 1e-3, 400
     vec = pack_trajectory(Helix(), dt, n)
-    row = lambda k: unpack(reference_eval(k, k * dt, vec))
+
+    def row(k: int):
+        return unpack(reference_eval(k, k * dt, vec))
+
     for k in (1, 57, 200, n - 1):
         r, rp, rm = row(k), row(k + 1), row(k - 1)
         np.testing.assert_allclose(r.v, (rp.p - rm.p) / (2 * dt), atol=1e-6)
@@ -317,6 +320,6 @@ def test_kernels_in_plain_python_give_the_compiled_results():
     out = subprocess.run([sys.executable, "-c", _PLAIN], input=payload, env=env, check=True, capture_output=True,
                          text=True, timeout=600)
     plain = json.loads(out.stdout)
-    for v, rows in zip(vecs, plain):
-        for (k, t), row in zip(cases, rows):
+    for v, rows in zip(vecs, plain, strict=True):
+        for (k, t), row in zip(cases, rows, strict=True):
             np.testing.assert_allclose(row, reference_eval(k, t, v), rtol=0, atol=1e-13, err_msg=f"kind {v[0]} k={k}")

@@ -163,7 +163,7 @@ def test_parallel_kernel_gives_the_same_results(monkeypatch):
     for _ in range(20):
         s = serial.step(_actions(a_rng, 3))
         p = par.step(_actions(b_rng, 3))
-        for u, v in zip(s, p):
+        for u, v in zip(s, p, strict=True):
             assert np.array_equal(u, v)
     # a non-finite action in the second chunk is refused before either chunk steps
     x_before, k_before = par.x.copy(), par.k.copy()
