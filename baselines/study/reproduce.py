@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.study.policies import load_controller, named
 from baselines.study.stats import summarize_groups
 from controllers.runner import RunResult, simulate, simulate_batch
 from coopmanip_env.scenario import PAPER_FAULT_TIME, make_scenario
@@ -64,6 +65,10 @@ def run_study(
 ) -> tuple[list[dict], dict]:
     """Run every (scenario, controller, seed); returns (records, {(scenario, controller): RunResult of seed 0}).
 
+    A controller is a registered name or ``"package.module:ClassName"`` (a ScriptedPolicy
+    subclass; :func:`baselines.study.policies.load_controller`, checked before any run), whose
+    records are named by :func:`baselines.study.policies.policy_name`.
+
     With several seeds, the seeds of a (scenario, controller) pair run together in compiled
     batches (:func:`controllers.runner.simulate_batch`, up to :data:`SEED_CHUNK` per call), whose
     results are those of :func:`controllers.runner.simulate` seed by seed.
@@ -72,14 +77,16 @@ def run_study(
     kept: dict = {}
     pairs = [(s, c) for s in scenarios for c in controllers]
     bar = _progress(len(pairs) * seeds, "reproduce") if progress else None
+    loaded = {c: load_controller(c) for c in controllers}
     for scenario, ctrl in pairs:
         for first in range(0, seeds, SEED_CHUNK):
             chunk = list(range(first, min(seeds, first + SEED_CHUNK)))
             if len(chunk) > 1:
-                results = simulate_batch(scenario, ctrl, seeds=chunk, **overrides)
+                results = simulate_batch(scenario, loaded[ctrl], seeds=chunk, **overrides)
             else:
-                results = [simulate(scenario, ctrl, seed=chunk[0], **overrides)]
+                results = [simulate(scenario, loaded[ctrl], seed=chunk[0], **overrides)]
             for seed, res in zip(chunk, results, strict=True):
+                res = named(res, loaded[ctrl])
                 rec = res.record()
                 records.append(rec)
                 if seed == 0 and (scenario, ctrl) in keep_traces:
@@ -210,11 +217,11 @@ def figure_tracking(kept: dict, out: pathlib.Path) -> pathlib.Path:
     scenarios = sorted({s for s, _ in kept})
     fig, axes = plt.subplots(len(scenarios), 2, figsize=(11, 2.6 * len(scenarios)), sharex=True, squeeze=False)
     for row, s in zip(axes, scenarios, strict=True):
-        for (sc, c), res in sorted(kept.items()):
+        for (sc, _c), res in sorted(kept.items(), key=lambda item: (item[0][0], str(item[0][1]))):
             if sc != s:
                 continue
-            row[0].plot(res.traces["t"], 1e3 * res.traces["position_error"], label=c, lw=1)
-            row[1].plot(res.traces["t"], res.traces["orientation_error"], label=c, lw=1)
+            row[0].plot(res.traces["t"], 1e3 * res.traces["position_error"], label=res.controller, lw=1)
+            row[1].plot(res.traces["t"], res.traces["orientation_error"], label=res.controller, lw=1)
         row[0].set_ylabel(f"{s}\n|p~| [mm]")
         row[1].set_ylabel("|sigma~|")
         for ax in row:
@@ -273,10 +280,13 @@ def run_sweep(
     jobs = [(s, m, c) for m in modes for c in controllers for s in scales]
     bar = _progress(len(jobs), "sweep") if progress else None
     recs = []
+    loaded = {c: load_controller(c) for c in controllers}
     for scale, mode, ctrl in jobs:
-        res = simulate(base, ctrl, seed=seed, trajectory=base.trajectory.scaled(scale), saturation_mode=mode)
+        spec = loaded[ctrl]
+        res = named(simulate(base, spec, seed=seed, trajectory=base.trajectory.scaled(scale), saturation_mode=mode), spec)
         rec = res.record()
-        err = estimation_errors(res, theta, relative=True)
+        # a controller without an inertial-parameter estimate (e.g. a user's) has no estimate error
+        err = estimation_errors(res, theta, relative=True) if "theta_hat" in res.traces else np.zeros((0, 0))
         rec.update({"scale": scale, "saturation_mode": mode,
                     "final_estimate_error": float(err[-1].max()) if len(err) else float("nan"),
                     "max_estimate_error": float(err.max()) if len(err) else float("nan")})
