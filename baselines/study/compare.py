@@ -4,8 +4,10 @@
 
     coopmanip compare --episodes 3 --out results/compare
     coopmanip compare --episodes 1 --duration 60 --policies zero indirect rl --out /tmp/cmp
+    coopmanip compare --policies indirect mypackage.mymodule:MyController --scenarios paper-1 --out /tmp/cmp
 
-Runs :func:`baselines.study.evaluate.evaluate` for each policy (default: zero, nominal, indirect,
+Runs :func:`baselines.study.evaluate.evaluate` for each policy (any that
+:func:`baselines.study.policies.load_policy` loads; default: zero, nominal, indirect,
 direct, rl) on each scenario (default: paper-1, paper-2, paper-3) with seeds ``seed ..
 seed + K - 1``; prints the markdown table (mean ± spread over seeds, each policy's control period)
 and writes to OUT: ``table.md``, ``records.json``, ``summary.json`` and, per scenario,
@@ -64,7 +66,9 @@ def compare(
     out: Path | None = None, **overrides: Any,
 ) -> tuple[list[dict], list[dict], str]:
     """(records, summary, markdown table); writes files to ``out`` if given. A policy that cannot
-    be loaded (no model directory, or stable-baselines3 missing for an RL one) is skipped with a message."""
+    be loaded (an unknown name or no model directory, or stable-baselines3 missing for an RL one)
+    is skipped with a message; an import path that names no ScriptedPolicy subclass raises
+    :class:`controllers.registry.ControllerSpecError` before any run."""
     loaded = {}
     for spec in policies:
         try:

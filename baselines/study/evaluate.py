@@ -6,9 +6,11 @@
     coopmanip evaluate --policy indirect --scenario paper-1 --episodes 3 --out results/eval
     coopmanip evaluate --policy rl --scenario paper-1 paper-2 --episodes 3 --out results/eval
     coopmanip evaluate --policy runs/ppo1 --scenario paper-1 --duration 40 --out results/eval
+    coopmanip evaluate --policy mypackage.mymodule:MyController --scenario paper-1 --out results/eval
 
 Policies: :mod:`baselines.study.policies` (the controllers' registry, ``zero``, ``rl``, a model
-directory). A fixed seed gives the same record every time.
+directory, or ``package.module:ClassName`` for a user's ScriptedPolicy subclass, whose records
+are named by its ``name`` attribute or its class name). A fixed seed gives the same record every time.
 
 Each record has the keys of :meth:`controllers.runner.RunResult.record` (``scenario``,
 ``controller``, ``seed``, ``position_error_mm``, ``orientation_error``, ``orientation_error_1e3``,
@@ -56,7 +58,8 @@ def evaluate(policy: Any, scenario: str, episodes: int = 1, seed0: int = 0, keep
              **overrides: Any) -> tuple[list[dict], list]:
     """Records of ``episodes`` runs with seeds ``seed0, seed0 + 1, ...`` (and their RunResults if asked).
 
-    ``policy`` is a name or a model directory (loaded by :func:`load_policy`) or a loaded policy."""
+    ``policy`` is a name, a model directory or ``"package.module:ClassName"`` (loaded by
+    :func:`load_policy`), or a loaded policy (e.g. a ScriptedPolicy subclass)."""
     if isinstance(policy, str) or isinstance(policy, Path):
         policy = load_policy(str(policy))
     records, results = [], []
