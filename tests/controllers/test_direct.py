@@ -83,10 +83,11 @@ def episode(env, ctl, obs, each=None, stop=None):
 # ------------------------------------------------------------------------------------------
 def test_command_is_grasp_compensated_wrench_of_spec6():
     """u_i_cmd = H(R, -r^_i) F_i with F_i = Y(x, xdot, xddot_r, xdot_r) theta^_i - K_D s (numpy reference)."""
-    env, ctl, obs = make(sensor_noise_std=1e-3, initial_pose_offset=(0.02, -0.01, 0.01, 0.01, 0.02, -0.03), initial_twist=(0.01, 0, 0.02, 0, 0.01, 0.03))
+    env, ctl, obs = make(sensor_noise_std=1e-3, initial_pose_offset=(0.02, -0.01, 0.01, 0.01, 0.02, -0.03),
+                         initial_twist=(0.01, 0, 0.02, 0, 0.01, 0.03))
     obs, *_ = env.step(ctl(obs))
     g = DirectGains()
-    for agent, name in zip(ctl.team, ctl.agents):
+    for agent, name in zip(ctl.team, ctl.agents, strict=True):
         o = obs[name]
         R = OBS.get(o, "R").copy()
         v, w = OBS.get(o, "v"), OBS.get(o, "w")
@@ -102,14 +103,15 @@ def test_command_is_grasp_compensated_wrench_of_spec6():
 
 def test_exact_parameters_reproduce_the_inverse_dynamics():
     """With theta^_i = alpha_i theta and r^_i = r_i the team delivers M xddot_r + C xdot_r - K s at P."""
-    env, ctl, obs = make(sensor_noise_std=0.0, initial_pose_offset=(0.03, 0.0, -0.02, 0.0, 0.02, 0.05), initial_twist=(0.02, -0.01, 0, 0.01, 0, 0.05))
+    env, ctl, obs = make(sensor_noise_std=0.0, initial_pose_offset=(0.03, 0.0, -0.02, 0.0, 0.02, 0.05),
+                         initial_twist=(0.02, -0.01, 0, 0.01, 0, 0.05))
     theta, grasp = env.config.theta, env.config.grasp_array
     for i, a in enumerate(ctl.team):
         a.s[THETA] = ctl.prior.alpha[i] * theta
         a.s[R_HAT] = grasp[i]
     o = obs["agent_0"]
     R = OBS.get(o, "R").copy()
-    tau = sum(grasp_map(R, grasp[i]) @ a.command(obs[n]) for i, (a, n) in enumerate(zip(ctl.team, ctl.agents)))
+    tau = sum(grasp_map(R, grasp[i]) @ a.command(obs[n]) for i, (a, n) in enumerate(zip(ctl.team, ctl.agents, strict=True)))
     xdot, xr, xddr, _, _ = command_signals(o, ctl.gains.k_p, ctl.gains.k_s)
     Y = regressor(R, OBS.get(o, "v").copy(), OBS.get(o, "w").copy(), xddr, xr)
     expected = Y @ theta - 4 * ctl.gains.k_d_vector * (xdot - xr)
@@ -329,7 +331,7 @@ def test_built_from_public_face_only():
         for name in ua:
             np.testing.assert_array_equal(ua[name], ub[name])
         obs, *_ = env.step(ua)
-    for x, y in zip(a.team, b.team):
+    for x, y in zip(a.team, b.team, strict=True):
         np.testing.assert_array_equal(x.s, y.s)
 
 
@@ -418,16 +420,16 @@ def test_dead_band_freezes_adaptation():
     env, ctl, obs = make("paper-1", gains=DirectGains(dead_band=10.0), duration=1.0)
     s0 = [a.s.copy() for a in ctl.team]
     episode(env, ctl, obs)
-    for a, s in zip(ctl.team, s0):
+    for a, s in zip(ctl.team, s0, strict=True):
         np.testing.assert_array_equal(a.s, s)
     env, ctl, obs = make("paper-1", gains=DirectGains(dead_band=0.0), duration=1.0)
     s0 = [a.s.copy() for a in ctl.team]
     episode(env, ctl, obs)
-    assert any(not np.array_equal(a.s, s) for a, s in zip(ctl.team, s0))
+    assert any(not np.array_equal(a.s, s) for a, s in zip(ctl.team, s0, strict=True))
 
 
 def test_adaptation_flag_off_is_a_no_op():
-    env, ctl, obs = make("paper-1", duration=0.05)
+    _env, ctl, obs = make("paper-1", duration=0.05)
     a = ctl.team[0]
     g = a.gains.copy()
     g[G_ADAPT] = 0.0
@@ -587,7 +589,7 @@ def test_wrench_rates_and_command_kernels_follow_the_law():
             buf = guarded(RATES_WORK, fill)
             s_norm = _direct_rates_ws(s, o, g, th_dot, r_dot, buf[:RATES_WORK])
             assert np.all(buf[RATES_WORK:] == SENTINEL), "wrote past the declared scratch"
-            for got, want in zip((th_dot, r_dot, s_norm), rates_reference(s, o, g)):
+            for got, want in zip((th_dot, r_dot, s_norm), rates_reference(s, o, g), strict=True):
                 np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
             u = np.empty(6)
             buf = guarded(COMMAND_WORK, fill)

@@ -307,7 +307,8 @@ def check_estimates(run: dict, xi_bound: float) -> None:
     est = S[:, :, EST]
     lo, hi = run["lo"] - run["eps"], run["hi"] + run["eps"]
     below, above = np.argwhere(est < lo[None]), np.argwhere(est > hi[None])
-    assert below.size == 0 and above.size == 0, f"estimates outside the enlarged box at (step, agent, index) {below[:3]} {above[:3]}"
+    assert below.size == 0 and above.size == 0, \
+        f"estimates outside the enlarged box at (step, agent, index) {below[:3]} {above[:3]}"
     J = np.einsum("tna,aij->tnij", S[:, :, THETA], PSEUDO_INERTIA_BASIS)
     eig = np.linalg.eigvalsh(J)
     assert eig[..., 0].min() > 0, f"J(theta^) not positive definite: smallest eigenvalue {eig[..., 0].min():.3g}"
@@ -353,8 +354,9 @@ STRESS = IndirectGains(gamma=1e4, t_gain=50.0, upsilon=50.0)
 
 
 def test_stress_large_noise_and_gains_saturated():
-    """paper-3 with the faults at 5 s, noise std 0.05 (50x the paper's), gamma = 1e4, T = 50,
-    Upsilon = 50, 20 s: the estimates reach the edges of their boxes within a few steps, M(theta^)
+    """paper-3 with the faults at 5 s, noise std 0.05 (50x the paper's), gamma = 1e4, T = 50, Upsilon = 50, 20 s.
+
+    The estimates reach the edges of their boxes within a few steps, M(theta^)
     becomes nearly singular (the observer is stiff: forward Euler alone blew xi up to inf and
     the controller raised LinAlgError), yet nothing is NaN and everything stays in its box and
     bounded. (With such noise the object may be lost before the end, code 2: a reported outcome
@@ -391,7 +393,8 @@ class PublicFace:
         self.possible_agents = list(env.possible_agents)
         self.dt = float(env.dt)
         self._act = {a: gymnasium.spaces.Box(-np.inf, np.inf, (6,), np.float64) for a in self.possible_agents}
-        self._obs = {a: gymnasium.spaces.Box(-np.inf, np.inf, env.observation_space(a).shape, np.float64) for a in self.possible_agents}
+        self._obs = {a: gymnasium.spaces.Box(-np.inf, np.inf, env.observation_space(a).shape, np.float64)
+                     for a in self.possible_agents}
 
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
         return self._act[agent]
@@ -443,7 +446,7 @@ def test_leader_broadcasts_the_sum_and_honours_its_channel():
         act, act_lossy = ctrl(obs), lossy(obs)
         msgs = [a.message() for a in ctrl.team]
         assert np.array_equal(ctrl.leader.last_broadcast, np.sum(ctrl.leader.last_messages, axis=0))
-        assert all(np.array_equal(m, x) for m, x in zip(ctrl.leader.last_messages, msgs))
+        assert all(np.array_equal(m, x) for m, x in zip(ctrl.leader.last_messages, msgs, strict=True))
         np.testing.assert_allclose(ctrl.leader.last_broadcast, sum(msgs), rtol=1e-15, atol=0)
         lossy_msgs = [a.message() for a in lossy.team]
         assert np.array_equal(lossy.leader.last_broadcast, np.sum(lossy_msgs[1:], axis=0))
@@ -504,7 +507,7 @@ def test_observer_is_driven_by_the_produced_wrench():
     before = [a.s.copy() for a in ctrl.team]
     xi_sum = ctrl.leader.last_broadcast.copy()
     ctrl(obs)
-    for i, (name, agent) in enumerate(zip(names, ctrl.team)):
+    for i, (name, agent) in enumerate(zip(names, ctrl.team, strict=True)):
         assert np.array_equal(obs[name][43:49], infos[name]["produced"])
         with_produced, with_command = before[i].copy(), before[i].copy()
         args = (xi_sum, agent.gains, agent.lo, agent.hi, agent.eps, env.dt)
