@@ -14,6 +14,10 @@ for run lengths, :mod:`baselines.hyperparams` for training, the study modules' c
 (:mod:`baselines.study.reproduce`, :mod:`baselines.study.compare`) and the policy registry
 (:mod:`baselines.study.policies`) for the rest. PyTorch and stable-baselines3 are imported only
 by a subcommand that trains or runs an RL policy, never to build the parser.
+
+A controller (``reproduce --controller``) or policy (``evaluate --policy``, ``compare
+--policies``) may also be a user's ScriptedPolicy subclass, ``package.module:ClassName``: it is
+imported while the arguments are parsed, so a bad one is a usage error (exit status 2).
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ from baselines.rl import train as training
 from baselines.rl.features import MODES, NAMED_FIELDS
 from baselines.study import compare as comparing
 from baselines.study import reproduce as reproducing
-from baselines.study.policies import controller_names, policy_names
+from baselines.study.policies import check_policy, controller_names, load_controller, policy_names
+from controllers.registry import ControllerSpecError
 from coopmanip_env.scenario import make_scenario
 
 __all__ = ["build_parser", "main"]
@@ -66,6 +71,29 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _controller_spec(text: str) -> str:
+    """A registered controller name or an importable ``package.module:ClassName`` of a
+    ScriptedPolicy subclass, checked here so that a bad one is a usage error (exit status 2)."""
+    try:
+        load_controller(text)
+    except ControllerSpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _policy_spec(text: str) -> str:
+    """A policy :func:`baselines.study.policies.load_policy` can load (checked without loading an
+    RL policy, :func:`baselines.study.policies.check_policy`); a bad one is a usage error."""
+    try:
+        return check_policy(text)
+    except (ControllerSpecError, FileNotFoundError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+#: how the help names a user's controller class
+_CLASS_SPEC = "package.module:ClassName (a ScriptedPolicy subclass)"
+
+
 def _kv(item: str) -> tuple[str, Any]:
     """``KEY=VALUE`` with a JSON value (a bare word stays a string)."""
     k, eq, v = item.partition("=")
@@ -90,8 +118,9 @@ def _add_reproduce(sub: Any) -> None:
         description="Reproduce the paper's comparison (Tables I-II, Fig. 2) of the indirect and direct adaptive controllers.")
     scen = list(reproducing.SCENARIOS)
     p.add_argument("--scenario", nargs="+", default=scen, choices=scen, help=f"scenarios to run (default: {' '.join(scen)})")
-    p.add_argument("--controller", nargs="+", default=list(reproducing.CONTROLLERS), choices=list(controller_names()),
-                   help=f"controllers (default: {' '.join(reproducing.CONTROLLERS)})")
+    p.add_argument("--controller", nargs="+", default=list(reproducing.CONTROLLERS), type=_controller_spec,
+                   help=f"controllers: any of {' '.join(controller_names())} or {_CLASS_SPEC} "
+                        f"(default: {' '.join(reproducing.CONTROLLERS)})")
     p.add_argument("--seeds", type=_positive_int, default=1,
                    help="noise seeds per run (default: %(default)s); tables show mean and spread")
     p.add_argument("--out", default=reproducing.OUT, help="output folder for JSON, CSV and PNG (default: %(default)s)")
@@ -180,8 +209,8 @@ def _run_train(a: argparse.Namespace) -> int:
 def _add_evaluate(sub: Any) -> None:
     p = sub.add_parser("evaluate", help="evaluate a policy (a controller, zero, rl or a model directory) on scenarios",
                        description="Evaluate a policy on scenarios over several seeds (docs/mathematics.md section 7.4 metrics).")
-    p.add_argument("--policy", required=True,
-                   help=f"{' | '.join(policy_names())} | PATH (a `coopmanip train` output directory)")
+    p.add_argument("--policy", required=True, type=_policy_spec,
+                   help=f"{' | '.join(policy_names())} | PATH (a `coopmanip train` output directory) | {_CLASS_SPEC}")
     p.add_argument("--scenario", nargs="+", default=["paper-1"], help="one or more presets (default: %(default)s)")
     p.add_argument("--episodes", type=_positive_int, default=1, help="seeds per scenario (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
@@ -196,7 +225,7 @@ def _run_evaluate(a: argparse.Namespace) -> int:
 
     try:
         policy = load_policy(a.policy)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, ControllerSpecError) as exc:  # e.g. a directory without a model
         a.parser.error(str(exc))
     records = []
     for scen in a.scenario:
@@ -215,8 +244,9 @@ def _add_compare(sub: Any) -> None:
     p.add_argument("--episodes", type=_positive_int, default=1, help="seeds per (policy, scenario) (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--policies", nargs="+", default=list(comparing.POLICIES),
-                   help=f"any of {' '.join(policy_names())} or a model directory (default: {' '.join(comparing.POLICIES)})")
+    p.add_argument("--policies", nargs="+", default=list(comparing.POLICIES), type=_policy_spec,
+                   help=f"any of {' '.join(policy_names())}, a model directory or {_CLASS_SPEC} "
+                        f"(default: {' '.join(comparing.POLICIES)})")
     p.add_argument("--scenarios", nargs="+", default=list(comparing.SCENARIOS),
                    help=f"presets (default: {' '.join(comparing.SCENARIOS)})")
     p.add_argument("--duration", type=float, default=None,
