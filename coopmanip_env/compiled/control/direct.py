@@ -479,7 +479,8 @@ def direct_law_update(state: np.ndarray, params: np.ndarray, obs: np.ndarray, k:
                 continue
             p = _LP_AGENT0 + i * _LP_AGENT
             code = _direct_update_ws(vector_view(state, o_agents + i * STATE_DIM, STATE_DIM),
-                                     vector_view(state, o_prev + i * OBS_DIM, OBS_DIM), vector_view(params, p + _LP_GAINS, GAINS_DIM),
+                                     vector_view(state, o_prev + i * OBS_DIM, OBS_DIM),
+                                     vector_view(params, p + _LP_GAINS, GAINS_DIM),
                                      vector_view(params, p + _LP_LO, BOUNDS_DIM), vector_view(params, p + _LP_HI, BOUNDS_DIM),
                                      vector_view(params, p + _LP_EPS, BOUNDS_DIM), dt, work)
             if code != 0:

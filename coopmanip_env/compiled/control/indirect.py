@@ -496,8 +496,9 @@ def indirect_law_update(state: np.ndarray, params: np.ndarray, obs: np.ndarray, 
             p = _LP_AGENT0 + i * _LP_AGENT
             _indirect_update_ws(vector_view(state, o_agents + i * STATE_DIM, STATE_DIM),
                                 vector_view(state, o_prev + i * OBS_DIM, OBS_DIM), vector_view(row_view(obs, i), _U, _U_DIM),
-                                xi_sum, vector_view(params, p + _LP_GAINS, GAINS_DIM), vector_view(params, p + _LP_LO, BOUNDS_DIM),
-                                vector_view(params, p + _LP_HI, BOUNDS_DIM), vector_view(params, p + _LP_EPS, BOUNDS_DIM), dt, work)
+                                xi_sum, vector_view(params, p + _LP_GAINS, GAINS_DIM),
+                                vector_view(params, p + _LP_LO, BOUNDS_DIM), vector_view(params, p + _LP_HI, BOUNDS_DIM),
+                                vector_view(params, p + _LP_EPS, BOUNDS_DIM), dt, work)
         # the leader: xi = sum_i xi_i, summed in agent order (as np.sum over the messages)
         for j in range(STATE_XI.size):
             xi_sum[j] = 0.0
