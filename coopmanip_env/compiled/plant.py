@@ -33,10 +33,10 @@ from coopmanip_env.compiled.dynamics import (
 )
 from coopmanip_env.compiled.jit import njit, njit_inline
 from coopmanip_env.compiled.layout import Layout
-from coopmanip_env.compiled.views import vector_view
 from coopmanip_env.compiled.linalg import mm9, rot9
 from coopmanip_env.compiled.rotations import mrp9, quat_exp4, quat_to_rot9, rotation_error9
 from coopmanip_env.compiled.trajectories import REF_DIM, REFERENCE, reference_into
+from coopmanip_env.compiled.views import vector_view
 from coopmanip_env.observation import OBS, OBS_DIM
 from coopmanip_env.trajectory import pack_trajectory
 
@@ -77,7 +77,8 @@ def tracking_errors(
     p_ref: np.ndarray, R_ref: np.ndarray, v_ref: np.ndarray, w_ref: np.ndarray,
 ) -> tuple:
     """Errors of docs/mathematics.md#41-errors: p~ = p - p_ref, sigma~ = MRP(R R_ref^T) (|sigma~| <= 1), v~, w~ = w - R~ w_ref."""
-    e = tracking_errors9(_vec3(p, 0), rot9(R), _vec3(v, 0), _vec3(w, 0), _vec3(p_ref, 0), rot9(R_ref), _vec3(v_ref, 0), _vec3(w_ref, 0))
+    e = tracking_errors9(_vec3(p, 0), rot9(R), _vec3(v, 0), _vec3(w, 0),
+                         _vec3(p_ref, 0), rot9(R_ref), _vec3(v_ref, 0), _vec3(w_ref, 0))
     out = np.empty(12)
     for i in range(12):
         out[i] = e[i]
@@ -446,7 +447,7 @@ def _advance(params: np.ndarray, traj: np.ndarray, faults: np.ndarray, state: np
         if f < n_faults and faults[f, _F_TIME] < t1 - tol:
             t_end = faults[f, _F_TIME]
         h = t_end - t
-        ns = max(1, int(round(n_sub * h / dt)))
+        ns = max(1, round(n_sub * h / dt))  # numba: round(float64) is an int64
         wgt = h / (t1 - t0)  # weights sum to 1: exactly 1.0 for an undivided period
         # one pass per agent: saturation and efficiency, the attitude-free load, the reported
         # (duration-weighted) wrenches (fused: each separate pass over the N x 6 arrays costs
