@@ -13,9 +13,12 @@ import pytest
 from baselines import cli, hyperparams
 from baselines.rl import train as training
 from baselines.study import compare, reproduce
+from baselines.study.policies import controller_names
 from coopmanip_env.scenario import make_scenario
 
 README = Path(__file__).resolve().parents[2] / "README.md"
+#: an importable ScriptedPolicy subclass, for the ``package.module:ClassName`` form
+USER_CLASS = "controllers.nominal:NominalController"
 
 
 def _help(*argv: str) -> str:
@@ -36,6 +39,8 @@ def test_every_invocation_in_the_readme_parses():
         argv = shlex.split(cmd)[1:]
         argv = [a.replace("|", " ").split()[0] if "|" in a else a for a in argv]  # "ppo|sac|td3": the first choice
         argv = ["paper-1" if a == "PATH" else ("1" if a in ("N", "K", "S") else ("/tmp/out" if a == "DIR" else a)) for a in argv]
+        # the README's import paths name a user's module: a real ScriptedPolicy subclass stands for it
+        argv = [USER_CLASS if re.fullmatch(r"[A-Za-z_][\w.]*:[A-Za-z_][\w.]*", a) else a for a in argv]
         if argv[0] == "train" and "--out" not in argv:
             argv += ["--out", "/tmp/out"]
         if argv[0] in ("evaluate", "compare") and "--out" not in argv:
@@ -77,6 +82,31 @@ def test_compare_and_evaluate_help_state_their_defaults():
     text = _help("evaluate", "--policy", "zero", "--out", "x")
     for name in ("indirect", "direct-noproj", "nominal", "zero", "rl"):
         assert name in text
+
+
+def test_study_help_lists_the_registered_names_and_the_import_path_form():
+    for argv, option in ((("reproduce",), "--controller"), (("evaluate", "--policy", "zero", "--out", "x"), "--policy"),
+                         (("compare", "--out", "x"), "--policies")):
+        text = _help(*argv)
+        assert all(name in text for name in controller_names()), (argv, text)
+        assert "package.module:ClassName" in text, argv
+        action = next(a for a in cli.build_parser().parse_args(list(argv)).parser._actions if option in a.option_strings)
+        assert action.choices is None, option  # no choices: an import path must get through
+
+
+def test_study_options_take_an_import_path_and_refuse_a_bad_one_while_parsing(capsys):
+    parser = cli.build_parser()
+    assert parser.parse_args(["reproduce", "--controller", "indirect", USER_CLASS]).controller == ["indirect", USER_CLASS]
+    assert parser.parse_args(["evaluate", "--policy", USER_CLASS, "--out", "x"]).policy == USER_CLASS
+    assert parser.parse_args(["compare", "--policies", "zero", USER_CLASS, "--out", "x"]).policies == ["zero", USER_CLASS]
+    for argv, why in ((["reproduce", "--controller", "controllers.nominal:Nope"], "has no 'Nope'"),
+                      (["reproduce", "--controller", "zero"], "unknown controller 'zero'"),
+                      (["evaluate", "--policy", "no_such_module_xyz:C", "--out", "x"], "cannot import module"),
+                      (["compare", "--policies", "numpy:ndarray", "--out", "x"], "not a ScriptedPolicy subclass")):
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args(argv)
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and err.startswith("usage: coopmanip " + argv[0]) and why in err, (argv, err)
 
 
 def test_bad_arguments_exit_with_usage(capsys):
