@@ -6,7 +6,7 @@ this class only turns the PettingZoo dicts into the simulator's arrays and back.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import gymnasium
 import numpy as np
@@ -18,6 +18,9 @@ from coopmanip_env.compiled.plant import DIAG
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.scenario import ScenarioConfig, make_scenario
 from coopmanip_env.simulator import ActionError, EpisodeEndedError, Simulator
+
+if TYPE_CHECKING:  # matplotlib is imported only when an environment first renders
+    from coopmanip_env.render import Renderer
 
 __all__ = ["CoopManipEnv", "ActionError", "EpisodeEndedError"]
 
@@ -84,7 +87,8 @@ class CoopManipEnv(ParallelEnv, EzPickle):
     **Version history.** v0: initial release.
     """
 
-    metadata = {"name": "coopmanip_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": True, "render_fps": 25}
+    metadata: ClassVar[dict[str, Any]] = {"name": "coopmanip_v0", "render_modes": ["human", "rgb_array"],
+                                          "is_parallelizable": True, "render_fps": 25}
 
     def __init__(
         self,
@@ -110,18 +114,21 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         else:
             act = gymnasium.spaces.Box(-1.0, 1.0, (6,), np.float64)
         self.observation_spaces = {a: gymnasium.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64) for a in self.possible_agents}
-        self.action_spaces = {a: act if i == 0 else gymnasium.spaces.Box(act.low, act.high, act.shape, act.dtype) for i, a in enumerate(self.possible_agents)}
+        self.action_spaces = {a: act if i == 0 else gymnasium.spaces.Box(act.low, act.high, act.shape, act.dtype)
+                              for i, a in enumerate(self.possible_agents)}
         self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float64)
-        self._renderer = None
+        self._renderer: Renderer | None = None
         self._wrench_rows = np.zeros((4 * n, 6))
         self._n = n
         self._u_shape = (n, 6)
 
     # -- PettingZoo API ---------------------------------------------------------------------
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        """Box (OBS_DIM,) float64: what ``agent`` observes (:data:`coopmanip_env.observation.OBS`)."""
         return self.observation_spaces[agent]
 
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        """Box (6,) float64: ``agent``'s wrench ``[f; t]`` (unbounded for raw actions, [-1, 1] for normalized ones)."""
         return self.action_spaces[agent]
 
     @property
@@ -146,6 +153,8 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         return self._sim.time
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Start an episode (``seed``: Gymnasium's seeding semantics; ``options`` is not read): the
+        observations and infos, dicts by agent."""
         res = self._sim.reset(seed)
         self.agents = list(self.possible_agents)
         return self._package_rows(0.0, res.obs, res.wrenches, res.diag)
@@ -188,6 +197,8 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         return u
 
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
+        """One control step with ``actions`` ``{agent: (6,) [f; t]}``: observations, rewards,
+        terminations, truncations and infos, dicts by agent."""
         # The hot path of every user loop (~11 us in all, benchmarks/bench_step.py, of which the
         # compiled step is ~2 us): the rest is the dicts and array views the API returns, so
         # nothing else belongs here.
@@ -228,14 +239,16 @@ class CoopManipEnv(ParallelEnv, EzPickle):
                 "position_error": None, "orientation_error": None, "p_error": diag[_P_ERR], "sigma_error": diag[_S_ERR]}
         base["position_error"], base["orientation_error"] = diag[_ERRS].tolist()
         infos = {}
-        for a, c, p, d, z in zip(names, rows[0:n], rows[n : 2 * n], rows[2 * n : 3 * n], rows[3 * n :]):
+        # strict=False in both zips: every sequence has N entries by construction, and strict=True
+        # would add ~0.7 us to a step of ~11 us
+        for a, c, p, d, z in zip(names, rows[0:n], rows[n : 2 * n], rows[2 * n : 3 * n], rows[3 * n :], strict=False):
             info = base.copy()
             info["commanded"] = c
             info["produced"] = p
             info["delivered"] = d
             info["dead_zone"] = z
             infos[a] = info
-        return dict(zip(names, obs_arr)), infos
+        return dict(zip(names, obs_arr, strict=False)), infos
 
     def state(self) -> np.ndarray:
         """True global state (13,) float64: ``[p(3), q w,x,y,z (4), v(3), w(3)]`` (a copy)."""
@@ -248,6 +261,8 @@ class CoopManipEnv(ParallelEnv, EzPickle):
 
     # -- rendering --------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
+        """``rgb_array``: the current frame (height, width, 3) uint8; ``human``: show it in a window and
+        return None (without a render mode: a warning and None)."""
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
@@ -267,6 +282,7 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         return self._renderer.render(sim.time, x[0:3], _rot(x), self._last[2], ref.p + ref.R @ offset)
 
     def close(self) -> None:
+        """Close the renderer (its figure and window), if there is one."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
