@@ -131,12 +131,13 @@ _E_P, _E_S = 2, 5
 
 @njit
 def observe_into(
-    t: float, x: np.ndarray, noise_std: np.ndarray, z: np.ndarray, ref: np.ndarray, produced: np.ndarray, po: int,
+    t: float, x: np.ndarray, noise_std: np.ndarray | tuple, z: np.ndarray, ref: np.ndarray, produced: np.ndarray, po: int,
     obs_out: np.ndarray, err_out: np.ndarray,
 ) -> None:
     """:func:`observe` for a packed reference ``ref`` (REF_DIM,), into ``obs_out`` (N, OBS_DIM)
     and ``err_out`` (8,) = [|p~|, |sigma~|, p~ (3), sigma~ (3)] (no allocation); agent i's
-    produced wrench is row ``po + i`` of ``produced`` (rows, 6)."""
+    produced wrench is row ``po + i`` of ``produced`` (rows, 6). ``noise_std`` (4,), an array or
+    a 4-tuple (the plant step passes its constants as a tuple)."""
     R = quat_to_rot9(x[3], x[4], x[5], x[6])
     n = obs_out.shape[0]
     o = obs_out
