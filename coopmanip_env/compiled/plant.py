@@ -86,9 +86,9 @@ def tracking_errors(
 
 
 @njit_inline
-def sense9(x: np.ndarray, R: tuple, noise_std: np.ndarray, z: np.ndarray) -> tuple:
+def sense9(x: np.ndarray, R: tuple, noise_std: np.ndarray | tuple, z: np.ndarray) -> tuple:
     """Measured (p (3), R (9, row-major), v (3), w (3)) as an 18-tuple, from the true state x,
-    its attitude R (9-tuple) and the standard normal draws z (12,)."""
+    its attitude R (9-tuple), the noise std (4,) (array or tuple) and the standard normal draws z (12,)."""
     n0, n1, n2, n3 = noise_std[0], noise_std[1], noise_std[2], noise_std[3]
     e0, e1, e2, e3 = quat_exp4(n1 * z[3], n1 * z[4], n1 * z[5])
     Rm = mm9(quat_to_rot9(e0, e1, e2, e3), R)
