@@ -25,9 +25,15 @@ Implementation notes
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # matplotlib is imported when the first frame is drawn, not with the module
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.image import AxesImage
+    from mpl_toolkits.mplot3d.axes3d import Axes3D
 
 __all__ = ["Renderer"]
 
@@ -116,12 +122,12 @@ class Renderer:
 
     # -- figure lifetime ------------------------------------------------------------------------
     def _reset_figure(self) -> None:
-        self._fig = None
-        self._canvas = None
-        self._ax = None
-        self._bg = None
+        self._fig: Figure | None = None
+        self._canvas: FigureCanvasAgg | None = None
+        self._ax: Axes3D | None = None
+        self._bg: Any = None  # the canvas's saved static background
         self._art: dict[str, Any] = {}
-        self._window = None  # (pyplot figure, AxesImage) in human mode
+        self._window: tuple[Figure, AxesImage] | None = None  # (pyplot figure, AxesImage) in human mode
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -156,11 +162,13 @@ class Renderer:
         from matplotlib.figure import Figure
         from matplotlib.lines import Line2D
         from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+        from mpl_toolkits.mplot3d.axes3d import Axes3D
 
         N = self.grasp_points.shape[0]
         fig = Figure(figsize=(self.width / self.dpi, self.height / self.dpi), dpi=self.dpi)
         canvas = FigureCanvasAgg(fig)
         ax = fig.add_axes((-0.02, 0.0, 0.78, 0.95), projection="3d")
+        assert isinstance(ax, Axes3D)  # what projection="3d" makes (for the type checker)
         ax.set_xlim(self._lo[0], self._hi[0])
         ax.set_ylim(self._lo[1], self._hi[1])
         ax.set_zlim(self._lo[2], self._hi[2])
@@ -189,8 +197,8 @@ class Renderer:
         ax.add_collection3d(segs)
         art["segs"] = segs
         (art["ref"],) = ax.plot([], [], [], ls="none", marker="x", ms=9, mew=2.0, color="k", animated=True)
-        grasp = ax.scatter(*np.repeat(self._mid[:, None], N, axis=1), s=30, c=colours, edgecolors="k",
-                           linewidths=0.6, depthshade=False, animated=True)
+        gx, gy, gz = np.repeat(self._mid[:, None], N, axis=1)
+        grasp = ax.scatter(gx, gy, gz, s=30, c=colours, edgecolors="k", linewidths=0.6, depthshade=False, animated=True)
         art["grasp"] = grasp
         art["title"] = fig.text(0.38, 0.985, "", ha="center", va="top", fontsize=11, animated=True)
 
@@ -275,7 +283,8 @@ class Renderer:
         t_f = float(t)
         art["title"].set_text(f"t = {t_f:8.2f} s{status}")
 
-        canvas, ax = self._canvas, self._ax
+        fig, canvas, ax = self._fig, self._canvas, self._ax
+        assert fig is not None and canvas is not None and ax is not None  # made by _setup
         canvas.restore_region(self._bg)
         if shown:
             art["faces"].do_3d_projection()
@@ -288,11 +297,11 @@ class Renderer:
             ax.draw_artist(art["segs"])
             art["grasp"].do_3d_projection()
             ax.draw_artist(art["grasp"])
-        self._fig.draw_artist(art["title"])
-        return self._frame()
+        fig.draw_artist(art["title"])
+        return self._frame(canvas)
 
-    def _frame(self) -> np.ndarray:
-        buf = np.asarray(self._canvas.buffer_rgba())
+    def _frame(self, canvas: FigureCanvasAgg) -> np.ndarray:
+        buf = np.asarray(canvas.buffer_rgba())
         h, w = self.height, self.width
         hh, ww = min(h, buf.shape[0]), min(w, buf.shape[1])
         if (hh, ww) == (h, w):
