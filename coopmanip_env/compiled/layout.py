@@ -21,7 +21,7 @@ Example::
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 
@@ -67,7 +67,11 @@ def _blocks(fields: Iterable[tuple[str, Shape]], where: str) -> tuple[dict[str, 
             raise ValueError(f"{where}: block names must be non-empty strings, got {name!r}")
         if name in blocks:
             raise ValueError(f"{where}: block {name!r} declared twice")
-        dims = (int(shape),) if np.ndim(shape) == 0 else tuple(int(d) for d in shape)
+        # np.ndim, not isinstance: a numpy integer or a 0-d array is a size too, an array a shape
+        if np.ndim(shape) == 0:
+            dims: tuple[int, ...] = (int(cast(int, shape)),)
+        else:
+            dims = tuple(int(d) for d in cast(Sequence[int], shape))
         if len(dims) not in (1, 2) or any(d < 0 for d in dims):
             raise ValueError(f"{where}: block {name!r} needs a shape n or (rows, cols) with sizes >= 0, got {shape!r}")
         rows, cols = (dims[0], 1) if len(dims) == 1 else dims
