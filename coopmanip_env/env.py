@@ -239,16 +239,16 @@ class CoopManipEnv(ParallelEnv, EzPickle):
                 "position_error": None, "orientation_error": None, "p_error": diag[_P_ERR], "sigma_error": diag[_S_ERR]}
         base["position_error"], base["orientation_error"] = diag[_ERRS].tolist()
         infos = {}
-        # strict=False in both zips: every sequence has N entries by construction, and strict=True
-        # would add ~0.7 us to a step of ~11 us
-        for a, c, p, d, z in zip(names, rows[0:n], rows[n : 2 * n], rows[2 * n : 3 * n], rows[3 * n :], strict=False):
+        # both zips without strict=: every sequence has N entries by construction, and any keyword
+        # argument takes zip off its fast call path (~0.15 us each, strict=True ~0.7 us in all, of a ~11 us step)
+        for a, c, p, d, z in zip(names, rows[0:n], rows[n : 2 * n], rows[2 * n : 3 * n], rows[3 * n :]):  # noqa: B905
             info = base.copy()
             info["commanded"] = c
             info["produced"] = p
             info["delivered"] = d
             info["dead_zone"] = z
             infos[a] = info
-        return dict(zip(names, obs_arr, strict=False)), infos
+        return dict(zip(names, obs_arr)), infos  # noqa: B905
 
     def state(self) -> np.ndarray:
         """True global state (13,) float64: ``[p(3), q w,x,y,z (4), v(3), w(3)]`` (a copy)."""
