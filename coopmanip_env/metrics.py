@@ -266,7 +266,7 @@ class MetricsRecorder:
         N = len(names)
         d = np.empty((N, 6))
         c = np.empty((N, 6))
-        for i, (name, info) in enumerate(zip(names, infos_list, strict=True)):
+        for i, (name, info) in enumerate(infos.items()):
             for key, out in (("delivered", d), ("commanded", c)):
                 if key not in info:
                     raise ValueError(f"info of agent {name!r} lacks key {key!r}")
