@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env.compiled.jit import njit, njit_inline
-from coopmanip_env.compiled.linalg import mm, mm9, mv, rot9, skew
+from coopmanip_env.compiled.linalg import mat3_mul, mat3_tuple, mm, mv, skew
 from coopmanip_env.compiled.rotations import skew9
 
 #: Saturation readings, as integers for the compiled kernels.
@@ -115,9 +115,9 @@ def rho_from(lam: np.ndarray, r: np.ndarray) -> np.ndarray:
 def Y_rho(R: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Y_rho(R, u) (6, 9) = [[0], [-u_1 [e1]x R, -u_2 [e2]x R, -u_3 [e3]x R]]."""
     Y = np.zeros((6, 9))
-    R9 = rot9(R)
+    R9 = mat3_tuple(R)
     for j in range(3):
-        E = mm9(skew9(1.0 if j == 0 else 0.0, 1.0 if j == 1 else 0.0, 1.0 if j == 2 else 0.0), R9)
+        E = mat3_mul(skew9(1.0 if j == 0 else 0.0, 1.0 if j == 1 else 0.0, 1.0 if j == 2 else 0.0), R9)
         f = -u[j]
         for r in range(3):
             for c in range(3):
@@ -129,9 +129,9 @@ def Y_rho(R: np.ndarray, u: np.ndarray) -> np.ndarray:
 def Y_rho_T_into(R: np.ndarray, u: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """``out (9,) <- Y_rho(R, u)^T x`` for x (6,), without forming Y_rho (no allocation); the
     arithmetic of ``mtv(Y_rho(R, u), x)``."""
-    R9 = rot9(R)
+    R9 = mat3_tuple(R)
     for j in range(3):
-        E = mm9(skew9(1.0 if j == 0 else 0.0, 1.0 if j == 1 else 0.0, 1.0 if j == 2 else 0.0), R9)
+        E = mat3_mul(skew9(1.0 if j == 0 else 0.0, 1.0 if j == 1 else 0.0, 1.0 if j == 2 else 0.0), R9)
         f = -u[j]
         for c in range(3):
             out[3 * j + c] = ((0.0 + (f * E[c]) * x[3]) + (f * E[3 + c]) * x[4]) + (f * E[6 + c]) * x[5]
@@ -160,7 +160,7 @@ def Hbar(R: np.ndarray, lam: np.ndarray, rho: np.ndarray) -> np.ndarray:
     H = np.zeros((6, 6))
     for j in range(6):
         H[j, j] = lam[j]
-    R9 = rot9(R)
+    R9 = mat3_tuple(R)
     for j in range(3):
         H[3, j], H[4, j], H[5, j] = _q_column(R9, rho, j)
     return H
@@ -170,7 +170,7 @@ def Hbar(R: np.ndarray, lam: np.ndarray, rho: np.ndarray) -> np.ndarray:
 def Hbar_mv_into(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
     """``out (6,) <- Hbar(R, lam, rho) u`` without forming Hbar (no allocation); the arithmetic
     of ``mv(Hbar(R, lam, rho), u)`` (out must not alias u)."""
-    R9 = rot9(R)
+    R9 = mat3_tuple(R)
     for j in range(3):
         out[j] = 0.0 + lam[j] * u[j]
     t0 = t1 = t2 = 0.0
@@ -190,7 +190,7 @@ def Hbar_solve_into(R: np.ndarray, lam: np.ndarray, rho: np.ndarray, y: np.ndarr
     for j in range(3):
         u[j] = y[j] / lam[j]
     t0, t1, t2 = y[3], y[4], y[5]
-    R9 = rot9(R)
+    R9 = mat3_tuple(R)
     for j in range(3):
         # column j of Q is (R rho_j) x e_j
         q0, q1, q2 = _q_column(R9, rho, j)

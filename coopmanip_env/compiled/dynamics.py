@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env.compiled.jit import njit, njit_inline
-from coopmanip_env.compiled.linalg import inv3, mm9, rot9, t9
+from coopmanip_env.compiled.linalg import inv3, mat3_mul, mat3_transpose, mat3_tuple
 from coopmanip_env.compiled.rotations import quat_to_rot9, skew9
 
 #: Names of the entries of theta, in order.
@@ -160,7 +160,7 @@ def is_physically_consistent(theta: np.ndarray, tol: float = 0.0) -> bool:
 def _inertia_at_p9(R: tuple, theta: np.ndarray) -> tuple:
     """I_P = R I R^T (row-major 9-tuple) in the operation order of ``mm(mm(R, I), R.T)``."""
     I = (theta[4], theta[7], theta[9], theta[7], theta[5], theta[8], theta[9], theta[8], theta[6])
-    return mm9(mm9(R, I), t9(R))
+    return mat3_mul(mat3_mul(R, I), mat3_transpose(R))
 
 
 @njit_inline
@@ -174,7 +174,7 @@ def _com_offset3(R: tuple, theta: np.ndarray) -> tuple:
 @njit_inline
 def mass_matrix_into(R: np.ndarray, theta: np.ndarray, M: np.ndarray) -> None:
     """``M <- mass_matrix(R, theta)`` (6, 6), preallocated (no allocation)."""
-    R9 = rot9(R)
+    R9 = mat3_tuple(R)
     c0, c1, c2 = _com_offset3(R9, theta)
     Sc = skew9(c0, c1, c2)
     IP = _inertia_at_p9(R9, theta)
@@ -205,7 +205,7 @@ def mass_matrix_solve_into(R: np.ndarray, theta: np.ndarray, B: np.ndarray) -> b
     axes (positive definite for physically consistent theta), inverted by cofactors. Returns
     False (B unchanged) if M is singular (m = 0 or det S = 0).
     """
-    R9 = rot9(R)
+    R9 = mat3_tuple(R)
     c0, c1, c2 = _com_offset3(R9, theta)
     IP = _inertia_at_p9(R9, theta)
     m = theta[0]
@@ -258,12 +258,12 @@ def mass_matrix_solve_into(R: np.ndarray, theta: np.ndarray, B: np.ndarray) -> b
 @njit_inline
 def coriolis_matrix_into(R: np.ndarray, v: np.ndarray, w: np.ndarray, theta: np.ndarray, C: np.ndarray) -> None:
     """``C <- coriolis_matrix(R, v, w, theta)`` (6, 6), preallocated (no allocation)."""
-    R9 = rot9(R)
+    R9 = mat3_tuple(R)
     c0, c1, c2 = _com_offset3(R9, theta)
     IP = _inertia_at_p9(R9, theta)
     Sw = skew9(w[0], w[1], w[2])
-    WC = mm9(Sw, skew9(c0, c1, c2))
-    SwIP = mm9(Sw, IP)
+    WC = mat3_mul(Sw, skew9(c0, c1, c2))
+    SwIP = mat3_mul(Sw, IP)
     # [c x v]x
     Scv = skew9(c1 * v[2] - c2 * v[1], c2 * v[0] - c0 * v[2], c0 * v[1] - c1 * v[0])
     for i in range(3):
@@ -508,7 +508,7 @@ def forward_dynamics(
     """
     tau = (tau_p[0], tau_p[1], tau_p[2], tau_p[3], tau_p[4], tau_p[5])
     acc = np.empty(6)
-    acc[0], acc[1], acc[2], acc[3], acc[4], acc[5] = accelerations9(rot9(R), w[0], w[1], w[2], tau,
+    acc[0], acc[1], acc[2], acc[3], acc[4], acc[5] = accelerations9(mat3_tuple(R), w[0], w[1], w[2], tau,
                                                                     body_tuple(m, r_b, Ic, Ic_inv))
     return acc[0:3], acc[3:6]
 
@@ -519,7 +519,7 @@ def total_wrench(R: np.ndarray, grasp: np.ndarray, delivered: np.ndarray) -> np.
     g = np.ascontiguousarray(grasp).ravel()
     tau = np.empty(6)
     load = grasp_load(g, 0, np.ascontiguousarray(delivered).ravel(), 0, delivered.shape[0])
-    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = wrench_from_load(rot9(R), load)
+    tau[0], tau[1], tau[2], tau[3], tau[4], tau[5] = wrench_from_load(mat3_tuple(R), load)
     return tau
 
 

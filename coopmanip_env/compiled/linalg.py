@@ -1,7 +1,7 @@
 """Small dense linear algebra (compiled): 3-vectors, 3x3 and 4x4 matrices, small solves.
 
 Array forms (``mm``, ``mv``, ``inv3``, ``eigh4``, ``gauss_solve_into``, ...) and tuple forms for
-the innermost loops (``rot9``, ``mm9``, ``t9``: a 3x3 matrix as a row-major 9-tuple, which
+the innermost loops (``mat3_tuple``, ``mat3_mul``, ``mat3_transpose``: a 3x3 matrix as a row-major 9-tuple, which
 numba keeps in registers). ``skew(a) @ b == np.cross(a, b)``.
 """
 
@@ -312,13 +312,13 @@ def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @njit_inline
-def rot9(R: np.ndarray) -> tuple:
+def mat3_tuple(R: np.ndarray) -> tuple:
     """A (3, 3) matrix as a row-major 9-tuple."""
     return R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2]
 
 
 @njit_inline
-def mm9(A: tuple, B: tuple) -> tuple:
+def mat3_mul(A: tuple, B: tuple) -> tuple:
     """Product of two 3x3 matrices given as row-major 9-tuples (the order of :func:`mm`)."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = A
     b00, b01, b02, b10, b11, b12, b20, b21, b22 = B
@@ -330,7 +330,7 @@ def mm9(A: tuple, B: tuple) -> tuple:
 
 
 @njit_inline
-def t9(A: tuple) -> tuple:
+def mat3_transpose(A: tuple) -> tuple:
     """Transpose of a 3x3 matrix given as a row-major 9-tuple."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = A
     return a00, a10, a20, a01, a11, a21, a02, a12, a22

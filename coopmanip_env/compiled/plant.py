@@ -33,7 +33,7 @@ from coopmanip_env.compiled.dynamics import (
 )
 from coopmanip_env.compiled.jit import njit, njit_inline
 from coopmanip_env.compiled.layout import Layout
-from coopmanip_env.compiled.linalg import mm9, rot9
+from coopmanip_env.compiled.linalg import mat3_mul, mat3_tuple
 from coopmanip_env.compiled.rotations import mrp9, quat_exp4, quat_to_rot9, rotation_error9
 from coopmanip_env.compiled.trajectories import REF_DIM, REFERENCE, reference_into
 from coopmanip_env.compiled.views import vector_view
@@ -77,8 +77,8 @@ def tracking_errors(
     p_ref: np.ndarray, R_ref: np.ndarray, v_ref: np.ndarray, w_ref: np.ndarray,
 ) -> tuple:
     """Errors of docs/mathematics.md#41-errors: p~ = p - p_ref, sigma~ = MRP(R R_ref^T) (|sigma~| <= 1), v~, w~ = w - R~ w_ref."""
-    e = tracking_errors9(_vec3(p, 0), rot9(R), _vec3(v, 0), _vec3(w, 0),
-                         _vec3(p_ref, 0), rot9(R_ref), _vec3(v_ref, 0), _vec3(w_ref, 0))
+    e = tracking_errors9(_vec3(p, 0), mat3_tuple(R), _vec3(v, 0), _vec3(w, 0),
+                         _vec3(p_ref, 0), mat3_tuple(R_ref), _vec3(v_ref, 0), _vec3(w_ref, 0))
     out = np.empty(12)
     for i in range(12):
         out[i] = e[i]
@@ -91,7 +91,7 @@ def sense9(x: np.ndarray, R: tuple, noise_std: np.ndarray | tuple, z: np.ndarray
     its attitude R (9-tuple), the noise std (4,) (array or tuple) and the standard normal draws z (12,)."""
     n0, n1, n2, n3 = noise_std[0], noise_std[1], noise_std[2], noise_std[3]
     e0, e1, e2, e3 = quat_exp4(n1 * z[3], n1 * z[4], n1 * z[5])
-    Rm = mm9(quat_to_rot9(e0, e1, e2, e3), R)
+    Rm = mat3_mul(quat_to_rot9(e0, e1, e2, e3), R)
     return (
         x[0] + n0 * z[0], x[1] + n0 * z[1], x[2] + n0 * z[2],
         Rm[0], Rm[1], Rm[2], Rm[3], Rm[4], Rm[5], Rm[6], Rm[7], Rm[8],

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from coopmanip_env.compiled.jit import njit, njit_inline
-from coopmanip_env.compiled.linalg import mm9, rot9, t9
+from coopmanip_env.compiled.linalg import mat3_mul, mat3_transpose, mat3_tuple
 
 
 @njit_inline
@@ -98,7 +98,7 @@ def mrp9(R: tuple) -> tuple:
 @njit
 def rot_to_quat4(R: np.ndarray) -> tuple:
     """Rotation matrix (3, 3) -> unit quaternion as a tuple (w, x, y, z) with w >= 0 (Shepperd's method)."""
-    return rot9_to_quat4(rot9(R))
+    return rot9_to_quat4(mat3_tuple(R))
 
 
 @njit
@@ -159,7 +159,7 @@ def expm_so3(phi: np.ndarray) -> np.ndarray:
 @njit
 def rot_to_mrp3(R: np.ndarray) -> tuple:
     """:func:`rot_to_mrp` as a tuple (s0, s1, s2)."""
-    return mrp9(rot9(R))
+    return mrp9(mat3_tuple(R))
 
 
 @njit
@@ -187,14 +187,14 @@ def mrp_to_rot(s: np.ndarray) -> np.ndarray:
 @njit_inline
 def rotation_error9(R: tuple, R_ref: tuple) -> tuple:
     """The attitude error ``R~ = R R_ref^T`` of docs/mathematics.md section 4.1 (row-major 9-tuples)."""
-    return mm9(R, t9(R_ref))
+    return mat3_mul(R, mat3_transpose(R_ref))
 
 
 @njit_inline
 def mrp_G9(s0: float, s1: float, s2: float) -> tuple:
     """:func:`mrp_G` of (s0, s1, s2) as a row-major 9-tuple (no allocation; the one definition of G)."""
     S = skew9(s0, s1, s2)
-    SS = mm9(S, S)
+    SS = mat3_mul(S, S)
     k = 0.5 * (1.0 + (s0 * s0 + s1 * s1 + s2 * s2))
     z = k * 0.0  # the off-diagonal entries of k I3 (0, or NaN with k)
     return (
