@@ -24,6 +24,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import pickle
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -36,7 +39,7 @@ from baselines.study import compare as comparing
 from baselines.study import reproduce as reproducing
 from baselines.study.policies import check_policy, controller_names, load_controller, policy_names
 from controllers.registry import ControllerSpecError
-from coopmanip_env.scenario import make_scenario
+from coopmanip_env.scenario import PRESETS, ConfigError, make_scenario
 
 __all__ = ["build_parser", "main"]
 
@@ -69,6 +72,46 @@ def _positive_int(text: str) -> int:
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
     return v
+
+
+def _positive_float(text: str) -> float:
+    """A finite number > 0 (a duration or period [s]): ``0``, ``-5``, ``nan`` and ``inf`` are usage errors."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def _out_dir(text: str) -> str:
+    """An output folder that is, or can be made, a writable directory (checked before any work):
+    not an existing file, not under one, not in a read-only place."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} exists and is not a directory")
+    parent = path
+    while not parent.exists():  # the nearest existing ancestor is where the folder would be made
+        parent = parent.parent
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"cannot make the directory {text!r}: {str(parent)!r} is a file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"cannot write to {text!r}: {str(parent)!r} is not writable")
+    return text
+
+
+#: the preset names, the scenarios the command line accepts
+_PRESETS = sorted(PRESETS)
+
+
+def _check_sizes(p: argparse.ArgumentParser, scenarios: Sequence[str], runs_held: int, overrides: dict) -> None:
+    """A usage error, before any run, for overrides a scenario refuses (e.g. a duration shorter than
+    its control period) or traces that would not fit (:func:`baselines.study.reproduce.check_trace_memory`)."""
+    try:
+        reproducing.check_trace_memory(scenarios, runs_held, **overrides)
+    except (ConfigError, reproducing.StudySizeError) as exc:
+        p.error(str(exc))
 
 
 def _controller_spec(text: str) -> str:
@@ -123,15 +166,19 @@ def _add_reproduce(sub: Any) -> None:
                         f"(default: {' '.join(reproducing.CONTROLLERS)})")
     p.add_argument("--seeds", type=_positive_int, default=1,
                    help="noise seeds per run (default: %(default)s); tables show mean and spread")
-    p.add_argument("--out", default=reproducing.OUT, help="output folder for JSON, CSV and PNG (default: %(default)s)")
-    p.add_argument("--duration", type=float, default=None,
-                   help=f"override the run length [s] (default: the preset's, {_durations(scen)})")
+    p.add_argument("--out", default=reproducing.OUT, type=_out_dir,
+                   help="output folder for JSON, CSV and PNG (default: %(default)s)")
+    p.add_argument("--duration", type=_positive_float, default=None,
+                   help=f"override the run length [s] (default: the preset's, {_durations(scen)}; refused if the "
+                        f"traces would need more than {reproducing.MAX_TRACE_BYTES / 2**30:g} GiB)")
     p.add_argument("--sweep", action="store_true", help="also run the scenario-3 sensitivity sweep over trajectory demand")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=_run_reproduce, parser=p)
 
 
 def _run_reproduce(a: argparse.Namespace) -> int:
+    _check_sizes(a.parser, a.scenario, reproducing.study_runs_held(a.scenario, a.controller, a.seeds),
+                 _duration_overrides(a.duration))
     reproducing.reproduce(a.scenario, a.controller, a.seeds, a.out, sweep=a.sweep, progress=not a.no_progress,
                           **_duration_overrides(a.duration))
     return 0
@@ -143,19 +190,19 @@ def _add_train(sub: Any) -> None:
         "train", help="train an RL policy (PPO, SAC, TD3) with stable-baselines3",
         description="Train an SB3 policy on a coopmanip scenario. Defaults not shown here come from baselines.hyperparams.")
     p.add_argument("--algo", choices=hyperparams.ALGOS, default=hyperparams.ALGOS[0], help="algorithm (default: %(default)s)")
-    p.add_argument("--scenario", default="paper-1", help="preset to train on (default: %(default)s)")
-    p.add_argument("--timesteps", type=int, default=None,
+    p.add_argument("--scenario", default="paper-1", choices=_PRESETS, help="preset to train on (default: %(default)s)")
+    p.add_argument("--timesteps", type=_positive_int, default=None,
                    help=f"total environment steps (default: {hyperparams.DEFAULT_TIMESTEPS}; on --resume: the saved run's)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the learner and of the copies (copy b: seed + b; default: %(default)s)")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, type=_out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in OUT/checkpoints")
-    p.add_argument("--dt", type=float, default=None,
+    p.add_argument("--dt", type=_positive_float, default=None,
                    help=f"control period [s] (default from baselines.hyperparams: {d['dt']:g} s); the sub-steps then keep the "
                         f"physics step at {training.PHYSICS_DT:g} s")
-    p.add_argument("--substeps", type=int, default=None,
+    p.add_argument("--substeps", type=_positive_int, default=None,
                    help=f"RK4 sub-steps per control period (default from baselines.hyperparams: {d['substeps']})")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"training episode length [s] (default from baselines.hyperparams: {d['duration']:g} s)")
     p.add_argument("--adapter", choices=MODES, default=None,
                    help="centralized: one learner for the team; shared: one slot per agent "
@@ -211,22 +258,21 @@ def _add_evaluate(sub: Any) -> None:
                        description="Evaluate a policy on scenarios over several seeds (docs/mathematics.md section 7.4 metrics).")
     p.add_argument("--policy", required=True, type=_policy_spec,
                    help=f"{' | '.join(policy_names())} | PATH (a `coopmanip train` output directory) | {_CLASS_SPEC}")
-    p.add_argument("--scenario", nargs="+", default=["paper-1"], help="one or more presets (default: %(default)s)")
+    p.add_argument("--scenario", nargs="+", default=["paper-1"], choices=_PRESETS,
+                   help="one or more presets (default: %(default)s)")
     p.add_argument("--episodes", type=_positive_int, default=1, help="seeds per scenario (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"shorten the episode [s] (default: the scenario's, {_durations(reproducing.SCENARIOS)} for the presets)")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, type=_out_dir, help="output directory")
     p.set_defaults(run=_run_evaluate, parser=p)
 
 
 def _run_evaluate(a: argparse.Namespace) -> int:
     from baselines.study.evaluate import evaluate, load_policy, markdown_table, summarize, write_results
 
-    try:
-        policy = load_policy(a.policy)
-    except (FileNotFoundError, ControllerSpecError) as exc:  # e.g. a directory without a model
-        a.parser.error(str(exc))
+    _check_sizes(a.parser, a.scenario, 1, _duration_overrides(a.duration))
+    policy = _load_policy(a.parser, a.policy, load_policy)
     records = []
     for scen in a.scenario:
         recs, _ = evaluate(policy, scen, a.episodes, a.seed, **_duration_overrides(a.duration))
@@ -238,23 +284,54 @@ def _run_evaluate(a: argparse.Namespace) -> int:
     return 0
 
 
+def _load_policy(p: argparse.ArgumentParser, spec: str, load: Callable[[str], Any]) -> Any:
+    """``load(spec)``, or a usage error naming what could not be loaded: a directory without a
+    model, a bad import path, or a model directory with a corrupt file (the one that fails to read)."""
+    try:
+        return load(spec)
+    except (FileNotFoundError, ControllerSpecError) as exc:  # e.g. a directory without a model
+        p.error(str(exc))
+    except Exception as exc:  # a file of a model directory that does not read back
+        if not Path(spec).is_dir():
+            raise
+        p.error(f"cannot load the policy in {spec}: {_unreadable_file(Path(spec))} is unreadable "
+                f"({type(exc).__name__}: {exc})")
+
+
+def _unreadable_file(path: Path) -> Path:
+    """Which file of a model directory (:mod:`baselines.rl.train`'s names) fails to read back: its
+    config (JSON) or normalization statistics (pickle) if either does, else the model archive."""
+    try:
+        json.loads((path / training.CONFIG_FILE).read_text())
+    except Exception:
+        return path / training.CONFIG_FILE
+    try:
+        with open(path / training.VECNORM_FILE, "rb") as fh:
+            pickle.load(fh)  # a file of the user's own training run, as RLPolicy itself reads it
+    except Exception:
+        return path / training.VECNORM_FILE
+    return path / training.MODEL_FILE
+
+
 def _add_compare(sub: Any) -> None:
     p = sub.add_parser("compare", help="table and plots of every policy against every paper scenario",
                        description="Every policy against every paper scenario: table and plots.")
     p.add_argument("--episodes", type=_positive_int, default=1, help="seeds per (policy, scenario) (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, type=_out_dir, help="output directory")
     p.add_argument("--policies", nargs="+", default=list(comparing.POLICIES), type=_policy_spec,
                    help=f"any of {' '.join(policy_names())}, a model directory or {_CLASS_SPEC} "
                         f"(default: {' '.join(comparing.POLICIES)})")
-    p.add_argument("--scenarios", nargs="+", default=list(comparing.SCENARIOS),
+    p.add_argument("--scenarios", nargs="+", default=list(comparing.SCENARIOS), choices=_PRESETS,
                    help=f"presets (default: {' '.join(comparing.SCENARIOS)})")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"shorten every episode [s] (default: the scenario's, {_durations(comparing.SCENARIOS)})")
     p.set_defaults(run=_run_compare, parser=p)
 
 
 def _run_compare(a: argparse.Namespace) -> int:
+    # compare holds the traces of every episode of every policy of a scenario at once
+    _check_sizes(a.parser, a.scenarios, a.episodes * len(a.policies), _duration_overrides(a.duration))
     out = Path(a.out)
     _, _, table = comparing.compare(tuple(a.policies), tuple(a.scenarios), a.episodes, a.seed, out=out,
                                     **_duration_overrides(a.duration))
@@ -285,7 +362,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     a = parser.parse_args(argv)
     a.argv = argv[1:]  # the subcommand's arguments as given (a training run records them)
-    return int(a.run(a) or 0)
+    try:
+        return int(a.run(a) or 0)
+    except ConfigError as exc:  # a setting a scenario refuses (e.g. --env-set), found once the run is set up
+        sub: argparse.ArgumentParser = a.parser
+        sub.error(str(exc))
 
 
 if __name__ == "__main__":

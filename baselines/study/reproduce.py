@@ -54,6 +54,46 @@ def _progress(total: int, desc: str):
 #: Seeds per compiled call of :func:`run_study` (bounds the memory of the kept traces).
 SEED_CHUNK = 8
 
+#: The most trace memory [bytes] a study may need: a larger one is refused before any run
+#: (:func:`check_trace_memory`), not stopped by a MemoryError after minutes of work.
+MAX_TRACE_BYTES = 4 * 2**30
+#: float64 values a run records per control step: the scalars (t, position and orientation error)...
+_TRACE_SCALARS = 3
+#: ... and per agent, at most (the indirect controller's: three wrenches 3 x 6, its state 31,
+#: xi 6, theta_hat 10, lambda_hat 6, rho_hat 9)
+_TRACE_PER_AGENT = 80
+
+
+class StudySizeError(ValueError):
+    """A study whose traces would need more than :data:`MAX_TRACE_BYTES`."""
+
+
+def trace_bytes(scenario: str, **overrides: Any) -> int:
+    """Estimated memory [bytes] of one run's traces on ``scenario`` (with ``overrides``): its control
+    steps x (:data:`_TRACE_SCALARS` + :data:`_TRACE_PER_AGENT` x agents) float64 values.
+    Raises :class:`coopmanip_env.scenario.ConfigError` for overrides the scenario refuses."""
+    cfg = make_scenario(scenario, **overrides)
+    return 8 * cfg.n_steps * (_TRACE_SCALARS + _TRACE_PER_AGENT * cfg.n_agents)
+
+
+def check_trace_memory(scenarios: Sequence[str], runs_held: int, **overrides: Any) -> int:
+    """The estimated peak trace memory [bytes] of ``runs_held`` runs held at once on the longest of
+    ``scenarios``; raises :class:`StudySizeError` (naming :data:`MAX_TRACE_BYTES` and ``duration``)
+    above it."""
+    need = max(trace_bytes(s, **overrides) for s in scenarios) * max(int(runs_held), 1)
+    if need > MAX_TRACE_BYTES:
+        raise StudySizeError(
+            f"the traces would need about {need / 2**30:.3g} GiB ({runs_held} runs held at once), more than the "
+            f"limit of {MAX_TRACE_BYTES / 2**30:g} GiB (baselines.study.reproduce.MAX_TRACE_BYTES): "
+            f"choose a shorter --duration")
+    return need
+
+
+def study_runs_held(scenarios: Sequence[str], controllers: Sequence[str], seeds: int) -> int:
+    """How many runs' traces :func:`reproduce` holds at once: one kept per (scenario, controller)
+    and a compiled batch of up to :data:`SEED_CHUNK` seeds."""
+    return len(scenarios) * len(controllers) + min(int(seeds), SEED_CHUNK)
+
 
 def run_study(
     scenarios: Sequence[str] = SCENARIOS,
@@ -182,10 +222,17 @@ def estimation_errors(res: RunResult, theta: np.ndarray | None = None, relative:
     return err / np.linalg.norm(target) if relative else err
 
 
-def figure_estimation(kept: dict, out: pathlib.Path, scenario: str = "paper-3") -> pathlib.Path:
-    """The paper's Fig. 2: |theta^_i - theta_i*| of each agent over time, both controllers."""
+#: the controllers whose estimates Fig. 2 shows (adaptive ones, each with its convergence target)
+ESTIMATING = ("indirect", "direct", "direct-noproj")
+
+
+def figure_estimation(kept: dict, out: pathlib.Path, scenario: str = "paper-3") -> pathlib.Path | None:
+    """The paper's Fig. 2: |theta^_i - theta_i*| of each agent over time, each controller of
+    :data:`ESTIMATING` that ran; None (no figure) when none of them did."""
+    ctrls = [c for c in ESTIMATING if (scenario, c) in kept]
+    if not ctrls:
+        return None
     plt = _plt()
-    ctrls = [c for c in ("indirect", "direct", "direct-noproj") if (scenario, c) in kept]
     fig, axes = plt.subplots(len(ctrls), 1, figsize=(8, 2.6 * len(ctrls)), sharex=True, squeeze=False)
     for ax, c in zip(axes[:, 0], ctrls, strict=True):
         res = kept[(scenario, c)]
@@ -361,6 +408,7 @@ def reproduce(
     ``sweep_paper-3.png``); prints the tables. Returns ``{"records", "rows", "sweep", "figures"}``."""
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
+    check_trace_memory(scenarios, study_runs_held(scenarios, controllers, seeds), **overrides)
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -374,7 +422,11 @@ def reproduce(
     print(table)
     figs = [figure_tracking(kept, out)]
     if "paper-3" in scenarios:
-        figs.append(figure_estimation(kept, out, "paper-3"))
+        fig2 = figure_estimation(kept, out, "paper-3")
+        if fig2 is None:
+            print(f"\nno Fig. 2 (estimation error): it needs one of the controllers {' '.join(ESTIMATING)}")
+        else:
+            figs.append(fig2)
         for c in controllers:
             figs.append(figure_wrenches(kept[("paper-3", c)], out))
     n_runs = len(records)
