@@ -74,6 +74,17 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _seed(text: str) -> int:
+    """A seed: an integer >= 0 (what the environments' random generators accept)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
+    return v
+
+
 def _positive_float(text: str) -> float:
     """A finite number > 0 (a duration or period [s]): ``0``, ``-5``, ``nan`` and ``inf`` are usage errors."""
     try:
@@ -193,7 +204,7 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--scenario", default="paper-1", choices=_PRESETS, help="preset to train on (default: %(default)s)")
     p.add_argument("--timesteps", type=_positive_int, default=None,
                    help=f"total environment steps (default: {hyperparams.DEFAULT_TIMESTEPS}; on --resume: the saved run's)")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=_seed, default=0,
                    help="seed of the learner and of the copies (copy b: seed + b; default: %(default)s)")
     p.add_argument("--out", required=True, type=_out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in OUT/checkpoints")
@@ -261,7 +272,7 @@ def _add_evaluate(sub: Any) -> None:
     p.add_argument("--scenario", nargs="+", default=["paper-1"], choices=_PRESETS,
                    help="one or more presets (default: %(default)s)")
     p.add_argument("--episodes", type=_positive_int, default=1, help="seeds per scenario (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
+    p.add_argument("--seed", type=_seed, default=0, help="first seed (default: %(default)s)")
     p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"shorten the episode [s] (default: the scenario's, {_durations(reproducing.SCENARIOS)} for the presets)")
     p.add_argument("--out", required=True, type=_out_dir, help="output directory")
@@ -317,7 +328,7 @@ def _add_compare(sub: Any) -> None:
     p = sub.add_parser("compare", help="table and plots of every policy against every paper scenario",
                        description="Every policy against every paper scenario: table and plots.")
     p.add_argument("--episodes", type=_positive_int, default=1, help="seeds per (policy, scenario) (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="first seed (default: %(default)s)")
+    p.add_argument("--seed", type=_seed, default=0, help="first seed (default: %(default)s)")
     p.add_argument("--out", required=True, type=_out_dir, help="output directory")
     p.add_argument("--policies", nargs="+", default=list(comparing.POLICIES), type=_policy_spec,
                    help=f"any of {' '.join(policy_names())}, a model directory or {_CLASS_SPEC} "

@@ -38,6 +38,13 @@ def test_episodes_must_be_positive(sub: str, episodes: str, tmp_path: Path, caps
     assert not out.exists()
 
 
+@pytest.mark.parametrize("sub", ["evaluate", "compare", "train"])
+def test_seed_must_be_non_negative(sub: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    extra = ["--policy", "indirect"] if sub == "evaluate" else []
+    err = _misuse([sub, *extra, "--seed", "-1", "--out", str(tmp_path / "o")], capsys)
+    assert "--seed" in err
+
+
 def test_compare_unknown_policy(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     err = _misuse(["compare", "--policies", "foo", "--out", str(tmp_path / "o")], capsys)
     assert "--policies" in err and "foo" in err
