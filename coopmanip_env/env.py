@@ -17,7 +17,7 @@ from coopmanip_env.compiled.dynamics import STATE_DIM
 from coopmanip_env.compiled.plant import DIAG
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.scenario import ScenarioConfig, make_scenario
-from coopmanip_env.simulator import ActionError, EpisodeEndedError, Simulator
+from coopmanip_env.simulator import ActionError, EpisodeEndedError, Simulator, real_array
 
 if TYPE_CHECKING:  # matplotlib is imported only when an environment first renders
     from coopmanip_env.render import Renderer
@@ -160,8 +160,9 @@ class CoopManipEnv(ParallelEnv, EzPickle):
         return self._package_rows(0.0, res.obs, res.wrenches, res.diag)
 
     def _validate(self, actions: dict) -> np.ndarray:
-        """The actions as a fresh (N, 6) float64 array in agent order (finiteness is checked by
-        the compiled step, which also clips and scales normalized actions)."""
+        """The actions as a fresh (N, 6) float64 array in agent order. The fast path takes a dict of
+        float64 arrays stacking to (N, 6) (finiteness is then checked by the compiled step, which
+        also clips and scales normalized actions); anything else goes through :meth:`check_action`."""
         if not self.agents:
             raise EpisodeEndedError("the episode has ended (or reset() was never called): call reset() before step()")
         # fast path: a plain dict naming every agent once, float64 arrays stacking to (N, 6)
@@ -178,23 +179,26 @@ class CoopManipEnv(ParallelEnv, EzPickle):
             raise ActionError(f"actions must be a dict {{agent_name: (6,) array}}, got {type(actions).__name__}")
         n = self._n
         if len(actions) != n or any(a not in self._index for a in actions):
-            unknown = sorted(a for a in actions if a not in self._index)
-            missing = sorted(a for a in self.agents if a not in actions)
-            raise ActionError(f"actions must name every live agent exactly once; missing {missing}, unknown {unknown}")
+            # names of any type (an int key next to the str ones, None, ...): sorted by their repr
+            unknown = sorted(repr(a) for a in actions if a not in self._index)
+            missing = sorted(repr(a) for a in self.agents if a not in actions)
+            raise ActionError(f"actions must name every live agent exactly once; missing [{', '.join(missing)}], "
+                              f"unknown [{', '.join(unknown)}] (expected the names {self.possible_agents})")
         u = np.empty((n, 6))
         for name, a in actions.items():
-            if type(a) is not np.ndarray or a.dtype != np.float64:
-                try:
-                    arr = np.asarray(a)
-                except Exception as exc:  # pragma: no cover - exotic inputs
-                    raise ActionError(f"action of {name} is not an array: {exc}") from None
-                if arr.dtype.kind not in "fiu" or arr.dtype == np.float16:
-                    raise ActionError(f"action of {name} must be a real numeric array of shape (6,), got dtype {arr.dtype}")
-                a = arr.astype(np.float64)
-            if a.shape != (6,):
-                raise ActionError(f"action of {name} must have shape (6,) [f_x, f_y, f_z, t_x, t_y, t_z], got shape {a.shape}")
-            u[self._index[name]] = a
+            u[self._index[name]] = self.check_action(name, a)
         return u
+
+    def check_action(self, agent: str, action: Any) -> np.ndarray:
+        """``agent``'s action as a (6,) float64 array, or an :class:`ActionError` naming the agent and
+        what was expected (real numbers: integer, float32 or float64; shape (6,); finite). A
+        float64 array comes back as itself, anything else as a new array."""
+        a = real_array(action, f"action of {agent}")
+        if a.shape != (6,):
+            raise ActionError(f"action of {agent} must have shape (6,) [f_x, f_y, f_z, t_x, t_y, t_z], got shape {a.shape}")
+        if not np.isfinite(a).all():
+            raise ActionError(f"action of {agent} must be finite (no NaN or inf), got {a.tolist()}")
+        return a
 
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
         """One control step with ``actions`` ``{agent: (6,) [f; t]}``: observations, rewards,

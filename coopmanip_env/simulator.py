@@ -86,6 +86,24 @@ class ActionError(ValueError):
     """An action is malformed; the message names the agent and what was expected."""
 
 
+def real_array(value: Any, what: str) -> np.ndarray:
+    """``value`` as a float64 array (itself if it is one), refusing anything that is not real numbers.
+
+    Accepted: integer, unsigned and float32/float64 (or wider) data; refused with an
+    :class:`ActionError` naming ``what``: complex, bool, object, strings, float16 and anything
+    NumPy cannot make one array of. Shape and finiteness are the caller's to check.
+    """
+    if value.__class__ is np.ndarray and value.dtype is _F64:
+        return value
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged nesting, objects whose __array__ raises, ...
+        raise ActionError(f"{what} must be a real numeric array: {exc}") from None
+    if arr.dtype.kind not in "fiu" or arr.dtype == np.float16:
+        raise ActionError(f"{what} must be a real numeric array (integer, float32 or float64), got dtype {arr.dtype}")
+    return arr.astype(np.float64, copy=False)
+
+
 class StepResult(NamedTuple):
     """What one step of a :class:`Simulator` gives (fresh arrays).
 
@@ -253,6 +271,8 @@ class BatchedSimulator:
         self._obs = np.zeros((B, n, OBS_DIM))
         self._runner: ChunkRunner | None = None
         self.render_mode = None
+        self._reset_done = np.zeros(B, dtype=np.bool_)  # step() refuses until every copy was reset once
+        self._all_reset = False  # (the flag keeps that check off the array path of every step)
 
     # -- views and copy b's arrays -------------------------------------------------------------
     @property
@@ -343,6 +363,8 @@ class BatchedSimulator:
             x0 = self._initial_state(b)
             begin_episode(self.plant(b), x0, self._take_row(b), self._wrenches[b], obs[b], self._diag[b], self._work)
         self._rows_left = 0  # recount at the next step
+        self._reset_done[np.asarray(indices, dtype=np.int64)] = True
+        self._all_reset = bool(self._reset_done.all())
         self._obs = obs
         return obs
 
@@ -363,11 +385,11 @@ class BatchedSimulator:
     # -- step ----------------------------------------------------------------------------------
     def _actions(self, actions: Any) -> np.ndarray:
         B, n = self.num_envs, self.n_agents
-        a = np.asarray(actions, dtype=np.float64)
+        a = real_array(actions, "actions")
         if a.shape == (B, n * 6):
             a = a.reshape(B, n, 6)
         if a.shape != (B, n, 6):
-            raise ValueError(f"actions must have shape ({B}, {n * 6}) or ({B}, {n}, 6), got {np.shape(actions)}")
+            raise ActionError(f"actions must have shape ({B}, {n * 6}) or ({B}, {n}, 6), got {a.shape}")
         return np.ascontiguousarray(a)
 
     def step(self, actions: Any, active: np.ndarray | None = None, out: np.ndarray | None = None) -> tuple:
@@ -378,6 +400,9 @@ class BatchedSimulator:
         keep their last observation, reward 0 and code 0. Raises :class:`ActionError` naming the
         copy and agent of a non-finite action (nothing is stepped).
         """
+        if not self._all_reset:
+            never = np.flatnonzero(~self._reset_done).tolist()
+            raise EpisodeEndedError(f"copies {never} were never reset: call reset() before step()")
         a = self._actions(actions)
         B = self.num_envs
         op = self._all if active is None else np.where(np.asarray(active, dtype=bool), STEP, SKIP).astype(np.int8)
@@ -582,7 +607,7 @@ class Simulator:
         """
         if self._ended:
             raise EpisodeEndedError("the episode has ended (or reset() was never called): call reset() before step()")
-        if u.__class__ is not np.ndarray or u.shape != self._u_shape:
+        if u.__class__ is not np.ndarray or u.dtype is not _F64 or u.shape != self._u_shape:
             u = self._as_actions(u)
         if self._noise_pos[0] >= NOISE_BLOCK:  # (never for a noiseless copy: its row stays 0)
             self._core._refill(0)
@@ -601,10 +626,7 @@ class Simulator:
         return _new_tuple(StepResult, (obs, wrenches, diag, code, r, truncated, t))
 
     def _as_actions(self, u: Any) -> np.ndarray:
-        try:
-            a = np.ascontiguousarray(u, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ActionError(f"actions must be a real array of shape {self._u_shape}: {exc}") from None
+        a = np.ascontiguousarray(real_array(u, "actions"))
         if a.shape != self._u_shape:
             raise ActionError(f"actions must have shape {self._u_shape} (one [f; t] row per agent), got {a.shape}")
         return a

@@ -56,7 +56,7 @@ import numpy as np
 
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, make_scenario
-from coopmanip_env.simulator import MIN_COPIES_PER_THREAD, NOISE_BLOCK, BatchedSimulator
+from coopmanip_env.simulator import MIN_COPIES_PER_THREAD, NOISE_BLOCK, BatchedSimulator, EpisodeEndedError
 
 __all__ = ["BatchedCoopManip", "CoopManipVectorEnv", "NOISE_BLOCK", "MIN_COPIES_PER_THREAD"]
 
@@ -199,7 +199,7 @@ class CoopManipVectorEnv(gymnasium.vector.VectorEnv):
         """Step every copy with ``actions`` (B, N * 6): obs (B, N * OBS_DIM), rewards, terminated and truncated
         (B,), infos (class docstring); ended copies reset as ``autoreset_mode`` says."""
         if not self._started:
-            raise RuntimeError("call reset() before step()")
+            raise EpisodeEndedError("reset() was never called: call reset() before step()")
         core = self.core
         infos: dict = {}
         if self.autoreset_mode == gymnasium.vector.AutoresetMode.NEXT_STEP and self._ended.any():

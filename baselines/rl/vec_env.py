@@ -53,6 +53,7 @@ from baselines.rl.features import FULL_FIELDS, MODES, ObservationFeatures, Rewar
 from baselines.rl.randomization import DomainRandomization, plant_seed, rl_scenario
 from coopmanip_env.observation import OBS_DIM
 from coopmanip_env.scenario import ScenarioConfig
+from coopmanip_env.simulator import ActionError, EpisodeEndedError, real_array
 from coopmanip_env.vector import BatchedCoopManip
 
 __all__ = ["CoopManipVecEnv", "CopyHandle"]
@@ -205,6 +206,7 @@ class CoopManipVecEnv(VecEnv):
         self._rngs = [seeding.np_random(None)[0] for _ in range(B)] if self.randomization is not None else None
         self._copy_seeds: list[int | None] = [None] * B
         self._actions: np.ndarray | None = None
+        self._reset_once = False
         obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.features.dim(mode),), np.float32)
         self._row_shape = (6 * N if mode == "centralized" else 6,)  # one slot's action
         act_space = gymnasium.spaces.Box(-1.0, 1.0, self._row_shape, np.float32)
@@ -252,14 +254,29 @@ class CoopManipVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
+        self._reset_once = True
         return self.features.learner(self.mode, self._buf)
 
     def step_async(self, actions: np.ndarray) -> None:
-        """Take the actions ((num_envs,) + action shape) of the next :meth:`step_wait`."""
-        a = np.asarray(actions, dtype=np.float64)
-        if a.size != self.n_copies * self.n_agents * 6:
-            raise ValueError(f"actions must have shape {(self.num_envs, *self._row_shape)} (one row per slot), got {a.shape}")
-        self._actions = a.reshape(self.n_copies, self.n_agents, 6)
+        """Take the actions ((num_envs,) + action shape) of the next :meth:`step_wait`.
+
+        Raises :class:`ActionError` (nothing is taken: the previous pending actions, if any,
+        stay) for data that is not real numbers (integer, float32 or float64), a wrong shape, or
+        a non-finite entry (naming its slot, copy and agent); before the first :meth:`reset` it
+        raises :class:`EpisodeEndedError`."""
+        if not self._reset_once:
+            raise EpisodeEndedError("reset() was never called: call reset() before step()")
+        a = real_array(actions, "actions")
+        if a.shape != (self.num_envs, *self._row_shape):
+            raise ActionError(f"actions must have shape {(self.num_envs, *self._row_shape)} (one row per slot), got {a.shape}")
+        per_agent = a.reshape(self.n_copies, self.n_agents, 6)
+        finite = np.isfinite(per_agent).all(axis=2)
+        if not finite.all():
+            b, i = (int(j) for j in np.argwhere(~finite)[0])
+            slot = b * self._per_copy + (i if self._per_copy > 1 else 0)
+            raise ActionError(f"action of slot {slot} (copy {b}, agent_{i}) must be finite (no NaN or inf), "
+                              f"got {per_agent[b, i].tolist()}")
+        self._actions = per_agent
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step every copy: (learner rows, shaped rewards float32, dones, infos), ended copies reset in the same step."""
