@@ -302,6 +302,8 @@ def _load_policy(p: argparse.ArgumentParser, spec: str, load: Callable[[str], An
         return load(spec)
     except (FileNotFoundError, ControllerSpecError) as exc:  # e.g. a directory without a model
         p.error(str(exc))
+    except ImportError:  # stable-baselines3 missing: the caller says so (compare skips the policy)
+        raise
     except Exception as exc:  # a file of a model directory that does not read back
         if not Path(spec).is_dir():
             raise
@@ -343,6 +345,14 @@ def _add_compare(sub: Any) -> None:
 def _run_compare(a: argparse.Namespace) -> int:
     # compare holds the traces of every episode of every policy of a scenario at once
     _check_sizes(a.parser, a.scenarios, a.episodes * len(a.policies), _duration_overrides(a.duration))
+    from baselines.study.evaluate import load_policy
+
+    for spec in a.policies:  # a model directory is read before any run, so that a corrupt file is a usage error
+        if Path(spec).is_dir():
+            try:
+                _load_policy(a.parser, spec, load_policy)
+            except ImportError:
+                pass  # compare skips it with a message
     out = Path(a.out)
     _, _, table = comparing.compare(tuple(a.policies), tuple(a.scenarios), a.episodes, a.seed, out=out,
                                     **_duration_overrides(a.duration))

@@ -111,17 +111,21 @@ def test_unknown_scenario_lists_presets(argv: list[str], tmp_path: Path, capsys:
     assert all(name in err for name in PRESETS)
 
 
-def test_corrupt_model_directory_names_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("command", ["evaluate", "compare"])
+@pytest.mark.parametrize("corrupt", [training.VECNORM_FILE, training.CONFIG_FILE, training.MODEL_FILE])
+def test_corrupt_model_directory_names_the_file(command: str, corrupt: str, tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("stable_baselines3")
     from baselines.study.policies import SHIPPED_POLICY
 
     model = tmp_path / "model"
     model.mkdir()
-    for name in (training.MODEL_FILE, training.CONFIG_FILE):
+    for name in (training.MODEL_FILE, training.CONFIG_FILE, training.VECNORM_FILE):
         (model / name).write_bytes((SHIPPED_POLICY / name).read_bytes())
-    (model / training.VECNORM_FILE).write_bytes(b"not a pickle\n")
-    err = _misuse(["evaluate", "--policy", str(model), "--duration", SHORT, "--out", str(tmp_path / "o")], capsys)
-    assert training.VECNORM_FILE in err
+    (model / corrupt).write_bytes(b"0 garbage\n")
+    pol = ["--policy", str(model)] if command == "evaluate" else ["--policies", str(model), "--scenarios", "paper-1"]
+    err = _misuse([command, *pol, "--duration", SHORT, "--out", str(tmp_path / "o")], capsys)
+    assert str(model / corrupt) in err
     assert not (tmp_path / "o").exists()
 
 
