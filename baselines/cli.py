@@ -34,7 +34,7 @@ from typing import Any
 
 from baselines import hyperparams
 from baselines.rl import train as training
-from baselines.rl.features import MODES, NAMED_FIELDS
+from baselines.rl.features import MODES, NAMED_FIELDS, ObservationFeatures
 from baselines.study import compare as comparing
 from baselines.study import reproduce as reproducing
 from baselines.study.policies import check_policy, controller_names, load_controller, policy_names
@@ -248,6 +248,9 @@ def _run_train(a: argparse.Namespace) -> int:
             p.error(f"{out / training.MODEL_FILE} exists: choose another --out or pass --resume")
         try:
             randomize = training.parse_randomize(a.randomize)
+            training.check_algo_overrides(a.algo, dict(a.set))
+            if a.fields:
+                ObservationFeatures(training.field_names(a.fields), 1)  # names checked where they are defined
         except ValueError as exc:
             p.error(str(exc))
         cfg = training.build_config(

@@ -134,6 +134,22 @@ def algo_class(name: str):
     return {"ppo": PPO, "sac": SAC, "td3": TD3}[name]
 
 
+#: keys of a run config's ``algo_kwargs`` that :func:`_algo_kwargs` turns into SB3 arguments
+_CONFIG_ONLY_KWARGS = ("action_noise_std",)
+
+
+def check_algo_overrides(algo: str, overrides: dict) -> None:
+    """Raises ``ValueError`` naming the keys of ``overrides`` (``--set``) that the SB3 class of
+    ``algo`` does not take, and the ones it does."""
+    import inspect
+
+    params = inspect.signature(algo_class(algo).__init__).parameters
+    known = {k for k in params if k not in ("self", "env")} | set(_CONFIG_ONLY_KWARGS)
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"{algo} takes no argument(s) {unknown}; it takes: {sorted(known)}")
+
+
 def _algo_kwargs(cfg: dict, action_dim: int) -> dict:
     import torch
 

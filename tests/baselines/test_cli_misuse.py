@@ -45,6 +45,19 @@ def test_seed_must_be_non_negative(sub: str, tmp_path: Path, capsys: pytest.Capt
     assert "--seed" in err
 
 
+@pytest.mark.parametrize("bad", [["--set", "bogus_key=1"], ["--fields", "bogus"], ["--env-set", "bogus=1"],
+                                 ["--timesteps", "0"], ["--substeps", "0"], ["--dt", "-1"]])
+def test_train_bad_settings_refused_before_training(bad: list[str], tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("stable_baselines3")
+    out = tmp_path / "o"
+    err = _misuse(["train", "--timesteps", "64", "--duration", "2", "--n-envs", "1", "--no-progress", "--out", str(out),
+                   *bad], capsys)
+    named = bad[1].split("=")[0] if bad[0] in ("--set", "--env-set", "--fields") else bad[0]
+    assert named in err
+    assert not (out / training.MODEL_FILE).exists()
+
+
 def test_compare_unknown_policy(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     err = _misuse(["compare", "--policies", "foo", "--out", str(tmp_path / "o")], capsys)
     assert "--policies" in err and "foo" in err
