@@ -114,7 +114,6 @@ from coopmanip_env.compiled.control.direct import (
     direct_law_command,
     direct_law_update,
     direct_rates,
-    direct_team_step,
     direct_update,
     direct_wrench,
     law_state_layout,
@@ -122,7 +121,7 @@ from coopmanip_env.compiled.control.direct import (
 
 __all__ = [
     "DIVERGENCE_REASONS", "GAINS_DIM", "STATE_DIM", "DirectAdaptiveController", "DirectAgent", "DirectGains",
-    "direct_command", "direct_rates", "direct_team_step", "direct_update", "direct_wrench",
+    "direct_command", "direct_rates", "direct_update", "direct_wrench",
 ]
 
 

@@ -135,8 +135,8 @@ class Leader:
     ``channel`` (optional) maps the list of messages to what is actually summed, to model delays
     or drops later; ``last_messages`` (list of (6,) copies) and ``last_broadcast`` (6,) can be
     inspected. With the ideal channel (None) :class:`IndirectAdaptiveController` runs the
-    leader inside its compiled team step, which writes the same record into ``_messages`` and
-    ``_broadcast``.
+    leader inside its compiled law (``indirect_law_update``), which writes the same record into
+    ``_messages`` and ``_broadcast``.
     """
 
     def __init__(self, n_agents: int, channel: Callable[[list], list] | None = None) -> None:
@@ -173,7 +173,7 @@ class IndirectAgent(TeamMember):
     """One robot's part of the controller: observer state xi_i and estimates theta^, lambda^, rho^.
 
     ``state``: optional (31,) float64 array to hold ``s = [xi, theta^, lambda^, rho^]`` (the
-    controller passes rows of its team array so that its compiled team step and the agent
+    controller passes views of its law state so that its compiled law and the agent
     objects share one state).
     """
 

@@ -23,11 +23,12 @@ from coopmanip_env.compiled.control.direct import (
     DIVERGENCE_REASONS,
     G_ADAPT,
     GAINS,
+    LAW_AGENT_FIELDS,
+    LAW_PARAMS,
     R_HAT,
     RATES_WORK,
     STATE,
     STATE_DIM,
-    TEAM_WORK,
     THETA,
     UPDATE_WORK,
     WRENCH_SCRATCH,
@@ -36,13 +37,13 @@ from coopmanip_env.compiled.control.direct import (
     _direct_rates_ws,
     _direct_update_ws,
     _direct_wrench_ws,
+    _law_offsets,
     direct_command,
-    direct_policy_step,
-    direct_team_step,
+    direct_law_command,
+    direct_law_update,
     direct_update,
     direct_wrench,
-    policy_buffer_layout,
-    policy_layout,
+    law_state_layout,
 )
 from coopmanip_env.compiled.control.natural_gradient import bregman_divergence
 from coopmanip_env.compiled.control.signals import command_signals
@@ -599,45 +600,86 @@ def test_wrench_rates_and_command_kernels_follow_the_law():
             np.testing.assert_allclose(u, grasp_map(OBS.get(o, "R"), -STATE.view(s, "r")) @ F_ref, rtol=1e-12, atol=1e-12)
 
 
+#: (block of the agent state STATE, its name in the law state), in the order of both
+AGENT_BLOCKS = tuple(zip(STATE.names, (name for name, _ in LAW_AGENT_FIELDS), strict=True))
+
+
+def law_vectors(cases: list, G: np.ndarray, dt: float) -> tuple:
+    """The law state and parameters (written through their declared layouts) of a team whose
+    agent i has the state, bounds and previous observation of ``cases[i]`` and the gains G[i]."""
+    n = len(cases)
+    lay = law_state_layout(n)
+    state, params = lay.zeros(n), LAW_PARAMS.zeros(n)
+    lay.view(state, "obs_prev")[:] = np.stack([c["obs_prev"] for c in cases])
+    LAW_PARAMS.view(params, "dt")[:] = dt
+    for i, c in enumerate(cases):
+        for block, name in AGENT_BLOCKS:
+            lay.view(state, name, agent=i)[:] = STATE.view(c["s"], block)
+        for name, value in (("gains", G[i]), ("lo", c["lo"]), ("hi", c["hi"]), ("eps", c["eps"])):
+            LAW_PARAMS.view(params, name, agent=i)[:] = value
+    return state, params
+
+
+def law_agent_state(state: np.ndarray, n: int, i: int) -> np.ndarray:
+    """Agent i's state s (STATE), read by name from the law state of a team of n agents."""
+    lay, s = law_state_layout(n), STATE.zeros()
+    for block, name in AGENT_BLOCKS:
+        STATE.view(s, block)[:] = lay.view(state, name, agent=i)
+    return s
+
+
 @pytest.mark.kernel
-def test_team_and_policy_steps_are_the_agents_kernels():
-    """The team step (and the one-buffer policy step, laid out by policy_buffer_layout) update and
-    command every agent exactly as the per-agent kernels do; a rejected update freezes its agent."""
+def test_team_law_is_the_agents_kernels():
+    """The team law (update, then command) updates and commands every agent exactly as the
+    per-agent kernels do; a rejected update raises its code and freezes its agent (estimates
+    kept, alarm = (code, time of the observation)); step 0 only commands."""
     rng = np.random.default_rng(23)
     n, dt = 3, 0.05
     cases = [kernel_case(rng, projection=i == 0) for i in range(n)]  # agents 1 and 2 unprojected
-    S = np.stack([c["s"] for c in cases])
-    G, LO, HI, EPS = (np.stack([c[k] for c in cases]) for k in ("g", "lo", "hi", "eps"))
+    G = np.stack([c["g"] for c in cases])
     GAINS.view(G[2], "gamma")[:] = 1e300  # agent 2: one step far beyond its bounds, rejected
-    obs_prev, obs = np.stack([c["obs_prev"] for c in cases]), np.stack([c["obs"] for c in cases])
-    S_ref = S.copy()
-    codes = [direct_update(S_ref[i], obs_prev[i], G[i], LO[i], HI[i], EPS[i], dt) for i in range(n)]
+    obs = np.stack([c["obs"] for c in cases])
+    S0 = np.stack([c["s"] for c in cases])
+    S_ref = S0.copy()
+    codes = [direct_update(S_ref[i], c["obs_prev"], G[i], c["lo"], c["hi"], c["eps"], dt) for i, c in enumerate(cases)]
     assert codes[0] == codes[1] == 0 and codes[2] != 0
     u_ref = np.stack([direct_command(S_ref[i], obs[i], G[i]) for i in range(n)])
-    S_team, prev, frozen, u = S.copy(), obs_prev.copy(), np.zeros((n, 2), dtype=np.int64), np.empty((n, 6))
-    assert direct_team_step(S_team, obs, prev, True, 7, G, LO, HI, EPS, dt, frozen, u, np.empty(TEAM_WORK)) == 1
-    np.testing.assert_array_equal(S_team, S_ref)
+    lay = law_state_layout(n)
+    state, params = law_vectors(cases, G, dt)
+    u = np.empty((n, 6))
+    assert direct_law_update(state, params, obs, 7) == codes[2]
+    assert direct_law_command(state, params, obs, u) == 0
+    np.testing.assert_array_equal(np.stack([law_agent_state(state, n, i) for i in range(n)]), S_ref)
+    np.testing.assert_array_equal(S_ref[2], S0[2])
     np.testing.assert_array_equal(u, u_ref)
-    np.testing.assert_array_equal(frozen, [[0, 0], [0, 0], [codes[2], 7]])
-    np.testing.assert_array_equal(prev, obs)
-    layout = policy_buffer_layout(n)
-    buf = layout.zeros()
-    for name, value in (("started", 1.0), ("dt", dt), ("S", S), ("obs_prev", obs_prev), ("gains", G), ("lo", LO), ("hi", HI),
-                        ("eps", EPS)):
-        layout.view(buf, name)[...] = value
-    frozen2, u2 = np.zeros((n, 2), dtype=np.int64), np.empty((n, 6))
-    assert direct_policy_step(buf, frozen2, tuple(obs), u2) == 1
-    np.testing.assert_array_equal(layout.view(buf, "S"), S_ref)
-    np.testing.assert_array_equal(u2, u_ref)
+    np.testing.assert_array_equal(lay.view(state, "alarm"), [[0, 0], [0, 0], [codes[2], OBS.get(obs[2], "t")]])
+    np.testing.assert_array_equal(lay.view(state, "obs_prev"), obs)
+    # the frozen agent adapts no more; the others go on (from obs, now their previous observation)
+    S_next = S_ref.copy()
+    codes_next = [direct_update(S_next[i], obs[i], G[i], cases[i]["lo"], cases[i]["hi"], cases[i]["eps"], dt) for i in (0, 1)]
+    alarm_next = [[code, OBS.get(obs[i], "t") if code else 0.0] for i, code in enumerate(codes_next)]
+    assert direct_law_update(state, params, obs, 8) == next((code for code in codes_next if code), 0)
+    np.testing.assert_array_equal(np.stack([law_agent_state(state, n, i) for i in range(n)]), S_next)
+    np.testing.assert_array_equal(S_next[2], S0[2])
+    np.testing.assert_array_equal(lay.view(state, "alarm"), [*alarm_next, [codes[2], OBS.get(obs[2], "t")]])
+    # step 0: nothing to integrate
+    state, params = law_vectors(cases, G, dt)
+    assert direct_law_update(state, params, obs, 0) == 0
+    assert direct_law_command(state, params, obs, u) == 0
+    np.testing.assert_array_equal(np.stack([law_agent_state(state, n, i) for i in range(n)]), S0)
+    np.testing.assert_array_equal(u, [direct_command(S0[i], obs[i], G[i]) for i in range(n)])
+    np.testing.assert_array_equal(lay.view(state, "alarm"), np.zeros((n, 2)))
 
 
 @pytest.mark.kernel
-def test_policy_layout_is_the_declared_layout_for_any_team():
+def test_law_offsets_are_the_declared_layout_for_any_team():
     for n in range(1, 9):
-        layout = policy_buffer_layout(n)
-        names = ("S", "obs", "obs_prev", "gains", "lo", "hi", "eps", "work")
-        assert policy_layout(n) == (*(layout[k].offset for k in names), layout.size())
-        assert layout["S"].size == n * STATE.size() and layout["gains"].size == n * GAINS.size()
+        lay = law_state_layout(n)
+        offsets = _law_offsets(lay.zeros(n), LAW_PARAMS.zeros(n), np.zeros((n, OBS.size)))
+        assert offsets == (*(lay[k].offset for k in ("work", "obs_prev", "alarm")), lay.fixed_size)
+        assert lay.size(n) == lay.fixed_size + n * STATE.size()
+        with pytest.raises(ValueError, match="do not describe the same team"):
+            _law_offsets(lay.zeros(n + 1), LAW_PARAMS.zeros(n), np.zeros((n, OBS.size)))
 
 
 @pytest.mark.kernel

@@ -37,20 +37,21 @@ from coopmanip_env.compiled.control.indirect import (
     EST,
     GAINS,
     LAM,
+    LAW_AGENT_FIELDS,
+    LAW_PARAMS,
     RHO,
     STATE,
-    TEAM_WORK,
     THETA,
     UPDATE_WORK,
     XI,
     _indirect_command_ws,
     _indirect_update_ws,
+    _law_offsets,
     indirect_command,
-    indirect_policy_step,
-    indirect_team_step,
+    indirect_law_command,
+    indirect_law_update,
     indirect_update,
-    policy_buffer_layout,
-    policy_layout,
+    law_state_layout,
 )
 from coopmanip_env.compiled.control.natural_gradient import bregman_divergence
 from coopmanip_env.compiled.control.signals import command_signals
@@ -657,52 +658,75 @@ def test_command_kernel_follows_the_control_law():
         np.testing.assert_allclose(out[0], command_reference(c), rtol=1e-9, atol=1e-9)
 
 
+#: (block of the agent state STATE, its name in the law state), in the order of both
+AGENT_BLOCKS = tuple(zip(STATE.names, (name for name, _ in LAW_AGENT_FIELDS), strict=True))
+
+
+def law_vectors(cases: list, dt: float, xi_sum: np.ndarray) -> tuple:
+    """The law state and parameters (written through their declared layouts) of a team whose
+    agent i has the state, gains, bounds and previous observation of ``cases[i]``, after the
+    leader's broadcast xi_sum."""
+    n = len(cases)
+    lay = law_state_layout(n)
+    state, params = lay.zeros(n), LAW_PARAMS.zeros(n)
+    lay.view(state, "xi_sum")[:] = xi_sum
+    lay.view(state, "obs_prev")[:] = np.stack([c["obs_prev"] for c in cases])
+    LAW_PARAMS.view(params, "dt")[:] = dt
+    for i, c in enumerate(cases):
+        for block, name in AGENT_BLOCKS:
+            lay.view(state, name, agent=i)[:] = STATE.view(c["s"], block)
+        for name, key in (("gains", "g"), ("lo", "lo"), ("hi", "hi"), ("eps", "eps")):
+            LAW_PARAMS.view(params, name, agent=i)[:] = c[key]
+    return state, params
+
+
+def law_agent_state(state: np.ndarray, n: int, i: int) -> np.ndarray:
+    """Agent i's state s (STATE), read by name from the law state of a team of n agents."""
+    lay, s = law_state_layout(n), STATE.zeros()
+    for block, name in AGENT_BLOCKS:
+        STATE.view(s, block)[:] = lay.view(state, name, agent=i)
+    return s
+
+
 @pytest.mark.kernel
-def test_team_and_policy_steps_are_the_agents_kernels():
-    """The team step (and the one-buffer policy step, laid out by policy_buffer_layout) update and
-    command every agent exactly as the per-agent kernels do, and the leader sums the xi_i."""
+@pytest.mark.parametrize("k", [1, 0])
+def test_team_law_is_the_agents_kernels(k):
+    """The team law (update, then command) at step k > 0 updates and commands every agent exactly
+    as the per-agent kernels do (the update driven by the produced wrench of the new observation),
+    and the leader sums the xi_i and records them; at step 0 it only commands."""
     rng = np.random.default_rng(13)
     n, dt = 3, 0.01
     cases = [kernel_case(rng) for _ in range(n)]
-    S = np.stack([c["s"] for c in cases])
-    G, LO, HI, EPS = (np.stack([c[k] for c in cases]) for k in ("g", "lo", "hi", "eps"))
-    obs_prev, obs = np.stack([c["obs_prev"] for c in cases]), np.stack([c["obs"] for c in cases])
+    obs = np.stack([c["obs"] for c in cases])
     xi_sum = 0.5 * rng.normal(size=6)
-    # per agent
-    S_ref = S.copy()
-    for i in range(n):
-        indirect_update(S_ref[i], obs_prev[i], obs[i][OBS.slices["u"]].copy(), xi_sum, G[i], LO[i], HI[i], EPS[i], dt)
-    u_ref = np.stack([indirect_command(S_ref[i], obs[i], G[i]) for i in range(n)])
-    # team step
-    S_team, prev, xs, msg, bc, u = S.copy(), obs_prev.copy(), xi_sum.copy(), np.empty((n, 6)), np.empty(6), np.empty((n, 6))
-    indirect_team_step(S_team, obs, prev, True, xs, msg, bc, G, LO, HI, EPS, dt, u, np.empty(TEAM_WORK))
-    np.testing.assert_array_equal(S_team, S_ref)
+    S_ref = np.stack([c["s"] for c in cases])
+    if k > 0:
+        for i, c in enumerate(cases):
+            indirect_update(S_ref[i], c["obs_prev"], OBS.get(obs[i], "u").copy(), xi_sum, c["g"], c["lo"], c["hi"], c["eps"], dt)
+    u_ref = np.stack([indirect_command(S_ref[i], obs[i], cases[i]["g"]) for i in range(n)])
+    state, params = law_vectors(cases, dt, xi_sum)
+    u = np.empty((n, 6))
+    assert indirect_law_update(state, params, obs, k) == 0
+    assert indirect_law_command(state, params, obs, u) == 0
+    np.testing.assert_array_equal(np.stack([law_agent_state(state, n, i) for i in range(n)]), S_ref)
     np.testing.assert_array_equal(u, u_ref)
-    np.testing.assert_array_equal(prev, obs)
-    np.testing.assert_array_equal(msg, S_ref[:, XI])
-    np.testing.assert_allclose(xs, S_ref[:, XI].sum(axis=0), rtol=1e-15, atol=0)
-    # policy step on one buffer
-    layout = policy_buffer_layout(n)
-    assert policy_layout(n) == (*(layout[k].offset for k in ("S", "obs", "obs_prev", "xi_sum", "messages", "broadcast",
-                                                              "gains", "lo", "hi", "eps", "work")), layout.size())
-    buf = layout.zeros()
-    for name, value in (("started", 1.0), ("dt", dt), ("S", S), ("obs_prev", obs_prev), ("xi_sum", xi_sum), ("gains", G),
-                        ("lo", LO), ("hi", HI), ("eps", EPS)):
-        layout.view(buf, name)[...] = value
-    u2 = np.empty((n, 6))
-    assert indirect_policy_step(buf, tuple(obs), u2) == 0
-    np.testing.assert_array_equal(layout.view(buf, "S"), S_ref)
-    np.testing.assert_array_equal(u2, u_ref)
-    np.testing.assert_array_equal(layout.view(buf, "broadcast"), xs)
+    lay = law_state_layout(n)
+    np.testing.assert_array_equal(lay.view(state, "obs_prev"), obs)
+    np.testing.assert_array_equal(lay.view(state, "messages"), S_ref[:, XI])
+    np.testing.assert_allclose(lay.view(state, "xi_sum"), S_ref[:, XI].sum(axis=0) if k > 0 else xi_sum, rtol=1e-15, atol=0)
+    np.testing.assert_array_equal(lay.view(state, "broadcast"), lay.view(state, "xi_sum"))
 
 
 @pytest.mark.kernel
-def test_policy_layout_is_the_declared_layout_for_any_team():
+def test_law_offsets_are_the_declared_layout_for_any_team():
     for n in range(1, 9):
-        layout = policy_buffer_layout(n)
-        names = ("S", "obs", "obs_prev", "xi_sum", "messages", "broadcast", "gains", "lo", "hi", "eps", "work")
-        assert policy_layout(n) == (*(layout[k].offset for k in names), layout.size())
-        assert layout["S"].size == n * STATE.size() and layout["lo"].size == n * BOUNDS.size()
+        lay = law_state_layout(n)
+        offsets = _law_offsets(lay.zeros(n), LAW_PARAMS.zeros(n), np.zeros((n, OBS.size)))
+        names = ("xi_sum", "broadcast", "work", "obs_prev", "messages")
+        assert offsets == (*(lay[k].offset for k in names), lay.fixed_size)
+        assert lay.size(n) == lay.fixed_size + n * STATE.size()
+        with pytest.raises(ValueError, match="do not describe the same team"):
+            _law_offsets(lay.zeros(n + 1), LAW_PARAMS.zeros(n), np.zeros((n, OBS.size)))
 
 
 @pytest.mark.kernel

@@ -21,7 +21,6 @@ from coopmanip_env.compiled.control.signals import (
     SIG_XDOT,
     SIG_XDOT_CMD,
     command_signals_tuple,
-    copy_observation_rows,
     measured_pose_views,
     unpack_observation,
 )
@@ -30,7 +29,7 @@ from coopmanip_env.compiled.dynamics import regressor_into
 from coopmanip_env.compiled.jit import njit, njit_inline
 from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.compiled.linalg import mtv_into
-from coopmanip_env.compiled.views import block_matrix, block_vector, matrix_view, row_view, vector_view
+from coopmanip_env.compiled.views import block_matrix, block_vector, row_view, vector_view
 from coopmanip_env.observation import OBS_DIM
 
 # ---- declared layouts of an agent's vectors --------------------------------------------------
@@ -80,7 +79,7 @@ DIVERGENCE_REASONS = {
 # The law of one agent (compiled)
 # ---------------------------------------------------------------------------------------------
 # Declared scratch of the allocation-free kernels ``_*_ws(..., work)`` (float64 entries; nothing is
-# kept in it between calls); the public kernels allocate one buffer per call, the team step one for
+# kept in it between calls); the public kernels allocate one buffer per call, the team law one for
 # the whole team.
 #: :func:`_direct_wrench_ws`: F = Y theta^ - K_D s, the sliding variable s, the regressor Y, and
 #: the reference velocity and acceleration xdot_r, xddot_r.
@@ -116,7 +115,7 @@ _CMD_WRENCH = COMMAND_SCRATCH["wrench"]
 _SL_F, _SL_S, _SL_Y = _WR_F.slice, _WR_S.slice, _WR_Y.slice
 
 
-#: scratch of :func:`direct_team_step`
+#: scratch of the team law (:func:`direct_law_update`, :func:`direct_law_command`), one for every agent
 TEAM_WORK = max(UPDATE_WORK, COMMAND_WORK)
 
 
@@ -323,93 +322,6 @@ def direct_update(
     if lo.shape[0] != BOUNDS_DIM or hi.shape[0] != BOUNDS_DIM or eps.shape[0] != BOUNDS_DIM:
         raise ValueError("direct_update: lo, hi, eps must have shape (BOUNDS_DIM,) ([theta, r])")
     return _direct_update_ws(s, obs_prev, g, lo, hi, eps, dt, np.empty(UPDATE_WORK))
-
-
-@njit
-def direct_team_step(
-    S: np.ndarray, obs: np.ndarray, obs_prev: np.ndarray, started: bool, step: int, G: np.ndarray, LO: np.ndarray,
-    HI: np.ndarray, EPS: np.ndarray, dt: float, frozen: np.ndarray, u_cmd: np.ndarray, work: np.ndarray,
-) -> int:
-    """One control step of the whole team (every agent's update, then its command) in one
-    compiled call: what :class:`DirectAdaptiveController` does per step; the runner's loop calls
-    it too.
-
-    S (N, 13): states, advanced in place; obs (N, OBS_DIM) at t_k; obs_prev (N, OBS_DIM) at
-    t_{k-1} (read if ``started``, then overwritten by obs); G, LO, HI, EPS: gains and bounds;
-    frozen (N, 2) int: per agent the alarm code (0 = adapting) and the step at which it was
-    raised, set here to (code, ``step``) when an update is rejected (that agent's adaptation is
-    frozen from then on); u_cmd (N, 6): out, the commands; work: :data:`TEAM_WORK` scratch.
-    Returns the number of agents frozen by this step.
-    """
-    n = S.shape[0]
-    if (S.shape[1] != STATE_DIM or obs.shape[0] != n or obs.shape[1] != OBS_DIM or obs_prev.shape[0] != n
-            or obs_prev.shape[1] != OBS_DIM or G.shape[0] != n or G.shape[1] != GAINS_DIM or LO.shape[0] != n
-            or LO.shape[1] != BOUNDS_DIM or HI.shape[0] != n or HI.shape[1] != BOUNDS_DIM or EPS.shape[0] != n
-            or EPS.shape[1] != BOUNDS_DIM or frozen.shape[0] != n or u_cmd.shape[0] != n or work.shape[0] < TEAM_WORK):
-        raise ValueError("direct_team_step: inconsistent shapes")
-    new = 0
-    for i in range(n):
-        if started and frozen[i, 0] == 0:
-            code = _direct_update_ws(row_view(S, i), row_view(obs_prev, i), row_view(G, i), row_view(LO, i), row_view(HI, i),
-                                     row_view(EPS, i), dt, work)
-            if code != 0:
-                frozen[i, 0] = code
-                frozen[i, 1] = step
-                new += 1
-        _direct_command_ws(row_view(S, i), row_view(obs, i), row_view(G, i), row_view(u_cmd, i), work)
-    obs_prev[:, :] = obs
-    return new
-
-
-def policy_buffer_layout(n: int) -> Layout:
-    """The one buffer of :func:`direct_policy_step` for a team of n agents: the ``started`` flag
-    (0 or 1), the period dt [s], then every float array of :func:`direct_team_step` (a per-agent
-    array as one (n, width) block, so that the team step gets C-contiguous rows)."""
-    return Layout(f"direct policy buffer ({n} agents)", [
-        ("started", 1), ("dt", 1), ("S", (n, STATE_DIM)), ("obs", (n, OBS_DIM)), ("obs_prev", (n, OBS_DIM)),
-        ("gains", (n, GAINS_DIM)), ("lo", (n, BOUNDS_DIM)), ("hi", (n, BOUNDS_DIM)), ("eps", (n, BOUNDS_DIM)),
-        ("work", TEAM_WORK),
-    ])
-
-
-# (base, per agent) of each block's offset: offset = base + n * per_agent (team_buffer)
-_P_STARTED, _P_DT = policy_buffer_layout(0)["started"].offset, policy_buffer_layout(0)["dt"].offset
-_AT_S, _AT_OBS, _AT_OBS_PREV, _AT_GAINS, _AT_LO, _AT_HI, _AT_EPS, _AT_WORK = (
-    affine_offset(policy_buffer_layout, b) for b in ("S", "obs", "obs_prev", "gains", "lo", "hi", "eps", "work"))
-_AT_SIZE = affine_size(policy_buffer_layout)
-
-
-@njit
-def policy_layout(n: int) -> tuple:
-    """Offsets (float64 entries) of the arrays in the buffer of :func:`direct_policy_step` for n
-    agents (:func:`policy_buffer_layout`): (S, obs, obs_prev, G, LO, HI, EPS, work, size)."""
-    return (offset_at(n, _AT_S), offset_at(n, _AT_OBS), offset_at(n, _AT_OBS_PREV), offset_at(n, _AT_GAINS),
-            offset_at(n, _AT_LO), offset_at(n, _AT_HI), offset_at(n, _AT_EPS), offset_at(n, _AT_WORK),
-            offset_at(n, _AT_SIZE))
-
-
-@njit
-def direct_policy_step(buf: np.ndarray, frozen: np.ndarray, rows: tuple, u_cmd: np.ndarray) -> int:
-    """:class:`DirectAdaptiveController`'s step: the rows (a tuple of the N agents' (OBS_DIM,)
-    observations, in agent order) are copied into the buffer's obs, then :func:`direct_team_step`
-    runs on the buffer's arrays (layout :func:`policy_layout`) with ``step = 0``; frozen (N, 2)
-    int and u_cmd (N, 6) as there. Why a buffer: one dispatch of four arguments instead of
-    thirteen plus a numpy copy of every row. Returns the team step's count of newly frozen
-    agents, or -(i + 1) if row i has the wrong shape (nothing done)."""
-    n = u_cmd.shape[0]
-    o_s, o_obs, o_prev, o_gains, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
-    if buf.shape[0] != size or u_cmd.shape[1] != 6:
-        raise ValueError("direct_policy_step: buffer or u_cmd of the wrong size")
-    obs = matrix_view(buf, o_obs, n, OBS_DIM)
-    bad = copy_observation_rows(rows, obs)
-    if bad != 0:
-        return -bad
-    new = direct_team_step(matrix_view(buf, o_s, n, STATE_DIM), obs, matrix_view(buf, o_prev, n, OBS_DIM),
-                           buf[_P_STARTED] != 0.0, 0, matrix_view(buf, o_gains, n, GAINS_DIM),
-                           matrix_view(buf, o_lo, n, BOUNDS_DIM), matrix_view(buf, o_hi, n, BOUNDS_DIM),
-                           matrix_view(buf, o_eps, n, BOUNDS_DIM), buf[_P_DT], frozen, u_cmd, vector_view(buf, o_work, TEAM_WORK))
-    buf[_P_STARTED] = 1.0
-    return new
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,7 +22,6 @@ from coopmanip_env.compiled.control.signals import (
     SIG_XDOT,
     SIG_XDOT_CMD,
     command_signals_tuple,
-    copy_observation_rows,
     measured_pose_views,
 )
 from coopmanip_env.compiled.control.team_buffer import affine_offset, affine_size, offset_at
@@ -37,7 +36,7 @@ from coopmanip_env.compiled.dynamics import (
 from coopmanip_env.compiled.jit import njit, njit_inline
 from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.compiled.linalg import gauss_solve_into, mtv_into, mv, solve_small
-from coopmanip_env.compiled.views import block_matrix, block_vector, matrix_view, row_view, vector_view
+from coopmanip_env.compiled.views import block_matrix, block_vector, row_view, vector_view
 from coopmanip_env.observation import OBS, OBS_DIM
 
 # ---- declared layouts of an agent's vectors --------------------------------------------------
@@ -96,7 +95,7 @@ MAX_EXPLICIT_OBSERVER_STEP = 1.0
 
 
 # Declared scratch of the allocation-free kernels ``_*_ws(..., work)`` (float64 entries; nothing is
-# kept in it between calls). The public kernels allocate one such buffer per call; the team step
+# kept in it between calls). The public kernels allocate one such buffer per call; the team law
 # passes one buffer for every agent.
 #: :func:`_observer_step_rate_ws`: C, the block system [C + K_obs | rhs], rhs, and the implicit
 #: step's matrix M + dt (C + K_obs) and right-hand side X.
@@ -122,7 +121,7 @@ COMMAND_SCRATCH = Layout("indirect command scratch", [
 ])
 COMMAND_WORK = COMMAND_SCRATCH.size()
 
-#: scratch of :func:`indirect_team_step`
+#: scratch of the team law (:func:`indirect_law_update`, :func:`indirect_law_command`), one for every agent
 TEAM_WORK = max(UPDATE_WORK, COMMAND_WORK)
 
 _OBS_C, _OBS_SYSTEM, _OBS_RHS, _OBS_IMPLICIT_M, _OBS_IMPLICIT_RHS = (
@@ -325,106 +324,6 @@ def indirect_command(s: np.ndarray, obs: np.ndarray, g: np.ndarray) -> np.ndarra
     out = np.empty(6)
     _indirect_command_ws(s, obs, g, out, np.empty(COMMAND_WORK))
     return out
-
-
-@njit
-def indirect_team_step(
-    S: np.ndarray, obs: np.ndarray, obs_prev: np.ndarray, started: bool, xi_sum: np.ndarray, messages: np.ndarray,
-    broadcast: np.ndarray, G: np.ndarray, LO: np.ndarray, HI: np.ndarray, EPS: np.ndarray, dt: float,
-    u_cmd: np.ndarray, work: np.ndarray,
-) -> None:
-    """One control step of the whole team with the ideal leader (steps 1-3 of the module doc):
-    what :class:`IndirectAdaptiveController` does per step, in one compiled call; the runner's
-    loop calls it too.
-
-    S (N, 31): every agent's state, advanced in place; obs (N, OBS_DIM): the observations at
-    t_k; obs_prev (N, OBS_DIM): those at t_{k-1} (read if ``started``, then overwritten by obs);
-    xi_sum (6,): the broadcast of t_{k-1} in, that of t_k out; messages (N, 6), broadcast (6,):
-    out, the leader's record (each ``xi_i`` sent, and their sum); G (N, GAINS_DIM), LO, HI, EPS (N, BOUNDS_DIM):
-    gains and bounds; u_cmd (N, 6): out, the commanded wrenches; work: :data:`TEAM_WORK`
-    scratch. ``started`` False (the first step after reset): no update, commands only.
-    """
-    n = S.shape[0]
-    if (S.shape[1] != STATE_DIM or obs.shape[0] != n or obs.shape[1] != OBS_DIM or obs_prev.shape[0] != n
-            or obs_prev.shape[1] != OBS_DIM or G.shape[0] != n or G.shape[1] != GAINS_DIM or LO.shape[0] != n
-            or LO.shape[1] != BOUNDS_DIM or HI.shape[0] != n or HI.shape[1] != BOUNDS_DIM or EPS.shape[0] != n
-            or EPS.shape[1] != BOUNDS_DIM
-            or messages.shape[0] != n or u_cmd.shape[0] != n or xi_sum.shape[0] != 6 or work.shape[0] < TEAM_WORK):
-        raise ValueError("indirect_team_step: inconsistent shapes")
-    if started:
-        for i in range(n):
-            _indirect_update_ws(row_view(S, i), row_view(obs_prev, i), vector_view(row_view(obs, i), _U, _U_DIM), xi_sum,
-                                row_view(G, i), row_view(LO, i), row_view(HI, i), row_view(EPS, i), dt, work)
-        # the leader: xi = sum_i xi_i, summed in agent order (as np.sum over the messages)
-        for k in range(6):
-            xi_sum[k] = 0.0
-        for i in range(n):
-            for k in range(6):
-                xi_sum[k] += S[i, STATE_XI.offset + k]
-    for i in range(n):
-        for k in range(6):
-            messages[i, k] = S[i, STATE_XI.offset + k]
-    for k in range(6):
-        broadcast[k] = xi_sum[k]
-    for i in range(n):
-        _indirect_command_ws(row_view(S, i), row_view(obs, i), row_view(G, i), row_view(u_cmd, i), work)
-    obs_prev[:, :] = obs
-
-
-def policy_buffer_layout(n: int) -> Layout:
-    """The one buffer of :func:`indirect_policy_step` for a team of n agents: the ``started`` flag
-    (0 or 1), the period dt [s], then every array of :func:`indirect_team_step` (a per-agent
-    array as one (n, width) block, so that the team step gets C-contiguous rows)."""
-    return Layout(f"indirect policy buffer ({n} agents)", [
-        ("started", 1), ("dt", 1), ("S", (n, STATE_DIM)), ("obs", (n, OBS_DIM)), ("obs_prev", (n, OBS_DIM)),
-        ("xi_sum", STATE_XI.size), ("messages", (n, STATE_XI.size)), ("broadcast", STATE_XI.size),
-        ("gains", (n, GAINS_DIM)), ("lo", (n, BOUNDS_DIM)), ("hi", (n, BOUNDS_DIM)), ("eps", (n, BOUNDS_DIM)),
-        ("work", TEAM_WORK),
-    ])
-
-
-# (base, per agent) of each block's offset: offset = base + n * per_agent (team_buffer)
-_P_STARTED, _P_DT = policy_buffer_layout(0)["started"].offset, policy_buffer_layout(0)["dt"].offset
-(_AT_S, _AT_OBS, _AT_OBS_PREV, _AT_XI_SUM, _AT_MESSAGES, _AT_BROADCAST, _AT_GAINS, _AT_LO, _AT_HI, _AT_EPS,
- _AT_WORK) = (affine_offset(policy_buffer_layout, b) for b in (
-    "S", "obs", "obs_prev", "xi_sum", "messages", "broadcast", "gains", "lo", "hi", "eps", "work"))
-_AT_SIZE = affine_size(policy_buffer_layout)
-
-
-@njit
-def policy_layout(n: int) -> tuple:
-    """Offsets (float64 entries) of the arrays in the buffer of :func:`indirect_policy_step` for
-    n agents (:func:`policy_buffer_layout`): (S, obs, obs_prev, xi_sum, messages, broadcast, G,
-    LO, HI, EPS, work, size)."""
-    return (offset_at(n, _AT_S), offset_at(n, _AT_OBS), offset_at(n, _AT_OBS_PREV), offset_at(n, _AT_XI_SUM),
-            offset_at(n, _AT_MESSAGES), offset_at(n, _AT_BROADCAST), offset_at(n, _AT_GAINS), offset_at(n, _AT_LO),
-            offset_at(n, _AT_HI), offset_at(n, _AT_EPS), offset_at(n, _AT_WORK), offset_at(n, _AT_SIZE))
-
-
-@njit
-def indirect_policy_step(buf: np.ndarray, rows: tuple, u_cmd: np.ndarray) -> int:
-    """:class:`IndirectAdaptiveController`'s step with the ideal leader: the rows (a tuple of the
-    N agents' (OBS_DIM,) observations, in agent order) are copied into the buffer's obs, then
-    :func:`indirect_team_step` runs on the buffer's arrays (layout :func:`policy_layout`);
-    u_cmd (N, 6): out. Why a buffer: one dispatch of three arguments instead of fourteen plus a
-    numpy copy of every row (~3 us of Python glue per step). Returns 0, or i + 1 if row i has
-    the wrong shape (nothing done)."""
-    n = u_cmd.shape[0]
-    o_s, o_obs, o_prev, o_xi_sum, o_messages, o_broadcast, o_gains, o_lo, o_hi, o_eps, o_work, size = policy_layout(n)
-    if buf.shape[0] != size or u_cmd.shape[1] != 6:
-        raise ValueError("indirect_policy_step: buffer or u_cmd of the wrong size")
-    obs = matrix_view(buf, o_obs, n, OBS_DIM)
-    bad = copy_observation_rows(rows, obs)
-    if bad != 0:
-        return bad
-    indirect_team_step(matrix_view(buf, o_s, n, STATE_DIM), obs, matrix_view(buf, o_prev, n, OBS_DIM), buf[_P_STARTED] != 0.0,
-                       vector_view(buf, o_xi_sum, STATE_XI.size), matrix_view(buf, o_messages, n, STATE_XI.size),
-                       vector_view(buf, o_broadcast, STATE_XI.size),
-                       matrix_view(buf, o_gains, n, GAINS_DIM), matrix_view(buf, o_lo, n, BOUNDS_DIM),
-                       matrix_view(buf, o_hi, n, BOUNDS_DIM), matrix_view(buf, o_eps, n, BOUNDS_DIM), buf[_P_DT], u_cmd,
-                       vector_view(buf, o_work, TEAM_WORK))
-    buf[_P_STARTED] = 1.0
-    return 0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """Offsets, for any team size, of a buffer laid out per number of agents.
 
-A controller's policy buffer for a team of n agents is a :class:`~coopmanip_env.compiled.layout.Layout`
+A controller's law state for a team of n agents is a :class:`~coopmanip_env.compiled.layout.Layout`
 built by a function of n (``layout_of_n(n)``) whose blocks have a fixed size or n rows of a
 fixed width. Every offset is then affine in n, ``base + n * per_agent``: :func:`affine_offset`
 reads (base, per_agent) off the declaration (and checks the affinity), and a compiled kernel,
