@@ -76,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-ppo", action="store_true", help="skip the SB3 PPO figures")
     ap.add_argument("--quick", action="store_true", help="bench_all's shorter runs")
     ap.add_argument("--json", type=pathlib.Path, default=None, help="write every round's figures here")
+    ap.add_argument("--new-results", type=pathlib.Path, default=None,
+                    help="also write the new tree's last bench_all results (its results.json) here")
     args = ap.parse_args(argv)
     if args.rounds < 1:
         ap.error("--rounds must be >= 1")
@@ -93,6 +95,10 @@ def main(argv: list[str] | None = None) -> int:
             for name, tree in trees.items():
                 print(f"round {r + 1}/{args.rounds}: {name}", file=sys.stderr, flush=True)
                 runs[name].append(_run(tree, extra, pathlib.Path(tmp) / f"{name}-{r}.json"))
+        if args.new_results is not None:
+            tmp_path = args.new_results.with_suffix(args.new_results.suffix + ".tmp")
+            tmp_path.write_text(json.dumps(runs["new"][-1], indent=1))
+            tmp_path.replace(args.new_results)
     rows = []
     print(f"{'figure':<46} {'unit':<12} {'old':>12} {'new':>12} {'new/old':>8}")
     for path, label, unit, better in FIGURES:
