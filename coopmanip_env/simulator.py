@@ -322,9 +322,23 @@ class BatchedSimulator:
         """The next ``n`` noise rows (n, 12) of copy b, consumed from its stream (zeros for a
         noiseless copy): row j is what step ``k[b] + j`` would use."""
         out = np.empty((int(n), NOISE_DIM))
-        for j in range(out.shape[0]):
-            out[j] = self._take_row(b)
-        self._rows_left = 0
+        self._rows_left = 0  # recount at the next step
+        if not self._noisy[b]:
+            out[:] = self._noise[b, 0]
+            return out
+        # what n calls of _take_row give, a block at a time: the rest of the current block, then
+        # whole blocks drawn in the generator's order; a block is drawn only when a row of it is
+        # taken, so the stream ends where n single draws leave it
+        buf = self._noise[b]
+        j = 0
+        while j < out.shape[0]:
+            if self._noise_pos[b] >= NOISE_BLOCK:
+                self._refill(b)
+            pos = int(self._noise_pos[b])
+            m = min(NOISE_BLOCK - pos, out.shape[0] - j)
+            out[j : j + m] = buf[pos : pos + m]
+            self._noise_pos[b] = pos + m
+            j += m
         return out
 
     # -- reset ---------------------------------------------------------------------------------

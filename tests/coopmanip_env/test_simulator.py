@@ -19,6 +19,7 @@ import copy
 
 import numpy as np
 import pytest
+from gymnasium.utils import seeding
 
 import coopmanip_env
 from coopmanip_env import FaultEvent, make_scenario
@@ -37,6 +38,7 @@ from coopmanip_env.compiled.plant import (
 )
 from coopmanip_env.observation import OBS, OBS_DIM
 from coopmanip_env.simulator import (
+    NOISE_BLOCK,
     ActionError,
     BatchedSimulator,
     EpisodeEndedError,
@@ -322,6 +324,52 @@ def test_noise_rows_are_the_rows_the_steps_use():
         obs = twin.step(u).obs
         # the measured position is the true one plus std * the row's first three draws
         np.testing.assert_array_equal(obs[0, OBS.slices["p"]], twin.state[0:3] + 1e-3 * rows[k, 0:3])
+
+
+
+def _stream(seed: int, stop: int) -> tuple:
+    """Rows [0, stop) of a copy's noise stream from first principles, and its generator's state
+    after them: the generator ``gymnasium.utils.seeding.np_random(seed)`` draws blocks of
+    NOISE_BLOCK rows of 12, each block when its first row is needed."""
+    rng, _ = seeding.np_random(seed)
+    blocks = [rng.standard_normal((NOISE_BLOCK, 12)) for _ in range(-(-stop // NOISE_BLOCK))]
+    return np.concatenate(blocks)[:stop], rng.bit_generator.state
+
+
+@pytest.mark.parametrize("lead", [0, 200])  # rows drawn one by one before the call: the call starts mid-block
+@pytest.mark.parametrize("n", [0, 1, 255, 256, 257, 1000])
+def test_noise_rows_are_n_single_draws_and_leave_the_stream_where_they_do(n, lead):
+    """noise_rows(n) gives the rows, bit for bit, of n single-row draws from the same stream, and
+    leaves the stream where n single draws leave it: the generator has drawn the same blocks, and
+    the draws and steps after it agree."""
+    cfg = make_scenario("paper-1", duration=30.0, sensor_noise_std=(1e-3, 1e-3, 1e-3, 1e-3))
+    assert cfg.initial_pose_noise_std == 0  # so that the reset draws exactly one row (its observation)
+    sim = Simulator(cfg)
+    sim.reset(seed=21)
+    for _ in range(lead):
+        sim.noise_rows(1)
+    twin = copy.deepcopy(sim)
+    rows = sim.noise_rows(n)
+    single = np.array([twin.noise_rows(1)[0] for _ in range(n)]).reshape(n, 12)
+    assert rows.shape == (n, 12) and rows.tobytes() == single.tobytes()
+    used = 1 + lead + n  # rows taken since the reset
+    stream, state_after = _stream(21, used)
+    assert rows.tobytes() == stream[1 + lead :].tobytes()
+    assert sim.np_random.bit_generator.state == twin.np_random.bit_generator.state == state_after
+    after, after_single = sim.noise_rows(300), np.concatenate([twin.noise_rows(1) for _ in range(300)])
+    assert after.tobytes() == after_single.tobytes() == _stream(21, used + 300)[0][used:].tobytes()  # across a block boundary
+    obs = sim.step(np.zeros((N, 6))).obs
+    assert obs.tobytes() == twin.step(np.zeros((N, 6))).obs.tobytes()
+
+
+def test_noise_rows_of_a_noiseless_copy_are_zeros_and_draw_nothing():
+    cfg = make_scenario("paper-1", duration=5.0, sensor_noise_std=(0.0, 0.0, 0.0, 0.0))
+    sim = Simulator(cfg)
+    sim.reset(seed=3)
+    twin = copy.deepcopy(sim)
+    rows = sim.noise_rows(700)
+    assert rows.shape == (700, 12) and not rows.any()
+    assert sim.np_random.bit_generator.state == twin.np_random.bit_generator.state
 
 
 # -- declared layouts ------------------------------------------------------------------------------
