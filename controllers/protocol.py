@@ -244,8 +244,12 @@ class CompiledPolicy(ScriptedPolicy):
             a = update(self._state, self._params, obs, self._calls)
             c = command(self._state, self._params, obs, u)
             code = a if a != 0 else c
-        self._count_step(code)
-        return dict(zip(self.agents, u, strict=True))
+        if code != 0 or self._calls == 0:
+            self._count_step(code)
+        else:  # the common case, without a method call: this is the user loop's hot path
+            self._calls += 1
+        # u has one row per agent by construction; zip's strict check costs ~0.5 us a step here
+        return dict(zip(self.agents, u))  # noqa: B905
 
     def _call_without_step(self, observations: dict) -> dict:
         if not self._was_reset:

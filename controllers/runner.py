@@ -232,14 +232,14 @@ def _run_api(job: _Job) -> RunResult:
             break
         obs, _rewards, _terms, _truncs, infos = env.step(actions)
         rec.record(infos)
-        produced.append(np.stack([infos[a]["produced"] for a in agents]))
+        produced.append([infos[a]["produced"] for a in agents])  # stacked once at the end
         if agent_states is not None:
             states.append(agent_states().copy())
         steps += 1
         reason = infos[agents[0]].get("termination_reason")
     traces = dict(rec.as_arrays())
     no_wrench = np.empty((0, len(agents), 6))
-    traces["produced"] = np.stack(produced) if produced else no_wrench
+    traces["produced"] = np.array(produced) if produced else no_wrench
     if not steps:  # the recorder cannot know the team's size before its first record
         traces["commanded"] = traces["delivered"] = no_wrench
     if agent_states is not None:
