@@ -38,9 +38,6 @@ from coopmanip_env.compiled.control.closed_loop import law_loop
 from coopmanip_env.compiled.plant import (
     FAULT_DIM,
     PLANT_STATE,
-    TERM_NONFINITE,
-    TERM_POSITION,
-    TERM_SPEED,
     PlantArrays,
     pack_fault_events,
 )
@@ -246,17 +243,10 @@ def _run_api(job: _Job) -> RunResult:
         traces["controller_state"] = np.stack(states) if states else np.empty((0, len(agents), layout.agent_size))
         traces.update(_named_agent_traces(layout, traces["controller_state"]))
     if reason is not None and code == 0:
-        code = _code_of(reason, env, float(infos[agents[0]]["position_error"]))
+        code = env.simulator.termination_code
     metrics = rec.metrics() if steps else {}
     return RunResult(env.config.name, policy.name, job.seed, metrics, reason is not None, reason, steps, traces, policy.alarm,
                      code)
-
-
-def _code_of(reason: str, env: CoopManipEnv, position_error: float) -> int:
-    """The termination code the environment worded as ``reason`` (the public API gives the words)."""
-    x = env.state()
-    return next(c for c in (TERM_NONFINITE, TERM_POSITION, TERM_SPEED)
-                if termination_reason(c, env.config, position_error, x) == reason)
 
 
 def simulate(

@@ -521,6 +521,7 @@ class Simulator:
         self.max_steps = int(self._core.max_steps[0])
         self._ended = True
         self._started = False
+        self._code = 0
         self._obs = self._core._obs[0]
         self._bind()
 
@@ -537,7 +538,7 @@ class Simulator:
 
     def __getstate__(self) -> dict:
         return {"config": self.config, "_core": self._core, "max_steps": self.max_steps, "_ended": self._ended,
-                "_started": self._started, "_obs": self._obs}
+                "_started": self._started, "_code": self._code, "_obs": self._obs}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -595,6 +596,12 @@ class Simulator:
         return self._core.lam[0].copy()
 
     @property
+    def termination_code(self) -> int:
+        """How the episode ended: a termination code of the plant step (``TERM_*``), or 0 while it
+        runs, after a truncation, and before the first step."""
+        return self._code
+
+    @property
     def plant_state(self) -> np.ndarray:
         """The packed :data:`~coopmanip_env.compiled.plant.PLANT_STATE` vector (a copy)."""
         return self._state.copy()
@@ -610,6 +617,7 @@ class Simulator:
         obs = c.reset_copies([0], [seed], np.empty((1, c.n_agents, OBS_DIM)))
         self._ended = False
         self._started = True
+        self._code = 0
         self._obs = obs[0]
         return ResetResult(obs[0], c._wrenches[0].copy(), c._diag[0].copy())
 
@@ -636,6 +644,7 @@ class Simulator:
                 name = self.config.agent_names[bad]
                 raise ActionError(f"action of {name} must be finite (no NaN or inf), got {u[bad].tolist()}")
             self._ended = True
+            self._code = code
         self._obs = obs
         return _new_tuple(StepResult, (obs, wrenches, diag, code, r, truncated, t))
 

@@ -192,6 +192,7 @@ def test_each_termination_reason_is_worded_once(code):
     env = coopmanip_env.parallel_env(cfg)
     core = BatchedSimulator([cfg, make_scenario("paper-1", duration=2.0)])
     env.reset(seed=0)
+    assert env.simulator.termination_code == 0
     core.reset(seed=[0, 1])
     u = _action_for(code)
     for _ in range(200):
@@ -200,6 +201,8 @@ def test_each_termination_reason_is_worded_once(code):
         if not env.agents:
             break
     assert term["agent_0"] and core.codes[0] == code and core.codes[1] == 0
+    # the simulator keeps the code it ended with (the runner's API loop reads it), through a copy
+    assert env.simulator.termination_code == code == copy.deepcopy(env.simulator).termination_code
     reason = infos["agent_0"]["termination_reason"]
     assert reason == core.termination_reason(0)
     assert reason == termination_reason(code, cfg, infos["agent_0"]["position_error"], env.state())
@@ -211,6 +214,8 @@ def test_each_termination_reason_is_worded_once(code):
     others = [termination_reason(c, cfg, 0.5, env.state()) for c in (TERM_POSITION, TERM_SPEED, TERM_NONFINITE) if c != code]
     assert reason not in others and termination_reason(0, cfg, 0.5, env.state()) is None
     assert "agent_3" in termination_reason(-4, cfg, 0.0, env.state())
+    env.reset(seed=0)
+    assert env.simulator.termination_code == 0
 
 
 # -- batch == single -----------------------------------------------------------------------------
