@@ -64,25 +64,24 @@ def _training_defaults() -> dict:
             "adapter": env["adapter"], "n_envs": env["n_envs"], "fields": env["fields"]}
 
 
-def _positive_int(text: str) -> int:
+def _int_at_least(text: str, low: int, what: str) -> int:
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if v < low:
+        raise argparse.ArgumentTypeError(f"must be >= {low}, got {v}")
     return v
+
+
+def _positive_int(text: str) -> int:
+    """An integer >= 1 (a count)."""
+    return _int_at_least(text, 1, "a positive integer")
 
 
 def _seed(text: str) -> int:
     """A seed: an integer >= 0 (what the environments' random generators accept)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {v}")
-    return v
+    return _int_at_least(text, 0, "an integer >= 0")
 
 
 def _positive_float(text: str) -> float:
