@@ -92,7 +92,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import Prior, TeamMember
-from controllers.protocol import CompiledPolicy
+from controllers.protocol import CompiledPolicy, fill_team_law_params
 from coopmanip_env.compiled.control.direct import (
     DIVERGENCE_REASONS,
     G_ADAPT,
@@ -355,10 +355,7 @@ class DirectAdaptiveController(CompiledPolicy):
         self._obs_prev = self.state_layout.view(self._state, "obs_prev")
 
     def _init_params(self, params: np.ndarray) -> None:
-        LAW_PARAMS.view(params, "dt")[:] = self.dt
-        for i, a in enumerate(self.team):
-            for name, value in (("gains", a.gains), ("lo", a.lo), ("hi", a.hi), ("eps", a.eps)):
-                LAW_PARAMS.view(params, name, agent=i)[:] = value
+        fill_team_law_params(LAW_PARAMS, params, self.dt, self.team)
 
     def _init_args(self) -> dict:
         return {**super()._init_args(), "gains": self.gains}

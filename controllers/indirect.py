@@ -47,7 +47,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from controllers.base import Prior, TeamMember
-from controllers.protocol import CompiledLaw, CompiledPolicy
+from controllers.protocol import CompiledLaw, CompiledPolicy, fill_team_law_params
 from coopmanip_env.compiled.actuation import rho_from
 from coopmanip_env.compiled.control.indirect import (
     _U,
@@ -282,10 +282,7 @@ class IndirectAdaptiveController(CompiledPolicy):
         self._obs_prev = lay.view(self._state, "obs_prev")
 
     def _init_params(self, params: np.ndarray) -> None:
-        LAW_PARAMS.view(params, "dt")[:] = self.dt
-        for i, a in enumerate(self.team):
-            for name, value in (("gains", a.gains), ("lo", a.lo), ("hi", a.hi), ("eps", a.eps)):
-                LAW_PARAMS.view(params, name, agent=i)[:] = value
+        fill_team_law_params(LAW_PARAMS, params, self.dt, self.team)
 
     def _init_args(self) -> dict:
         return {**super()._init_args(), "gains": self.gains, "channel": self._channel}

@@ -46,7 +46,7 @@ from coopmanip_env.compiled.control.signals import observation_rows, stack_obser
 from coopmanip_env.compiled.layout import Layout
 from coopmanip_env.observation import OBS_DIM
 
-__all__ = ["CompiledLaw", "CompiledPolicy", "LawError", "alarm_text", "check_law", "compiled_law_of"]
+__all__ = ["CompiledLaw", "CompiledPolicy", "LawError", "alarm_text", "check_law", "compiled_law_of", "fill_team_law_params"]
 
 
 class LawError(ValueError):
@@ -111,6 +111,16 @@ def compiled_law_of(policy: Any) -> CompiledLaw | None:
     get = getattr(policy, "compiled_law", None)
     law = get() if callable(get) else None
     return None if law is None else check_law(law, len(policy.agents))
+
+
+def fill_team_law_params(layout: Layout, params: np.ndarray, dt: float, team: Sequence[Any]) -> None:
+    """Write a :func:`~coopmanip_env.compiled.control.team_buffer.team_law_params` vector: the
+    period ``dt`` [s], then each agent's ``gains``, ``lo``, ``hi``, ``eps`` (attributes of the
+    members of ``team``, in agent order)."""
+    layout.view(params, "dt")[:] = dt
+    for i, a in enumerate(team):
+        for name in ("gains", "lo", "hi", "eps"):
+            layout.view(params, name, agent=i)[:] = getattr(a, name)
 
 
 class CompiledPolicy(ScriptedPolicy):

@@ -24,7 +24,7 @@ from coopmanip_env.compiled.control.signals import (
     measured_pose_views,
     unpack_observation,
 )
-from coopmanip_env.compiled.control.team_buffer import affine_offset, affine_size, offset_at
+from coopmanip_env.compiled.control.team_buffer import affine_offset, affine_size, offset_at, team_law_params
 from coopmanip_env.compiled.dynamics import regressor_into
 from coopmanip_env.compiled.jit import njit, njit_inline
 from coopmanip_env.compiled.layout import Layout
@@ -343,8 +343,7 @@ def law_state_layout(n: int) -> Layout:
 
 #: The law's constants: the period dt [s], then per agent its packed gains (:data:`GAINS`) and
 #: the bounds lo, hi, eps of its estimates (:data:`BOUNDS`).
-LAW_PARAMS = Layout("direct law parameters", [("dt", 1)],
-                    per_agent=[("gains", GAINS_DIM), ("lo", BOUNDS_DIM), ("hi", BOUNDS_DIM), ("eps", BOUNDS_DIM)])
+LAW_PARAMS = team_law_params("direct law parameters", GAINS_DIM, BOUNDS_DIM)
 
 
 # (base, per agent) of each block's offset in the law state (team_buffer); the agents' parts

@@ -20,6 +20,14 @@ __all__ = ["affine_offset", "affine_size", "offset_at"]
 _CHECKED_TEAM_SIZES = (2, 3, 7)
 
 
+def team_law_params(name: str, gains_dim: int, bounds_dim: int) -> Layout:
+    """The constants of a team law whose agents each carry packed gains and the bounds lo, hi, eps
+    of their estimates: the period ``dt`` [s], then per agent ``gains`` (gains_dim,), ``lo``,
+    ``hi``, ``eps`` (bounds_dim,) each."""
+    return Layout(name, [("dt", 1)], per_agent=[("gains", gains_dim), ("lo", bounds_dim), ("hi", bounds_dim),
+                                                ("eps", bounds_dim)])
+
+
 def affine_offset(layout_of_n: Callable[[int], Layout], block: str) -> tuple[int, int]:
     """(base, per_agent) with ``layout_of_n(n)[block].offset == base + n * per_agent`` for every n.
 
