@@ -260,6 +260,9 @@ def _run_train(a: argparse.Namespace) -> int:
 
         return run_marl_train(a)
     p = a.parser
+    marl_only = [flag for flag, given in (("--rl-mode", bool(a.rl_mode)), ("--init-from", a.init_from is not None)) if given]
+    if marl_only:
+        p.error(f"{', '.join(marl_only)}: only with --algo ippo|mappo (the RL-ready mode's learners), not --algo {a.algo}")
     out = Path(a.out)
     if a.resume and training.latest_checkpoint(out) is not None:
         cfg: dict = {"timesteps": a.timesteps} if a.timesteps is not None else {}

@@ -29,6 +29,9 @@ def add_engine_arguments(p: argparse.ArgumentParser, positive_int: Any, kv: Any)
     p.add_argument("--rl-mode", nargs="*", default=[], type=kv, metavar="KEY=VALUE",
                    help="--algo ippo|mappo: an RLMode field (coopmanip_env.rl_mode), e.g. reward_scale=0.3 "
                         "(default from baselines.hyperparams.MARL_DEFAULTS)")
+    p.add_argument("--init-from", default=None, metavar="DIR",
+                   help="--algo ippo|mappo: start from the weights of a finished run in DIR (same algorithm, team view "
+                        "and network; --set log_std_init=X restarts the action noise)")
 
 
 def _scenario_overrides(a: argparse.Namespace) -> dict:
@@ -83,12 +86,14 @@ def run_marl_train(a: argparse.Namespace) -> int:
     try:
         randomize = training.parse_randomize(a.randomize) if a.randomize is not None else "default"
         cfg = marl_config(a.algo, a.scenario, a.timesteps or DEFAULT_TEAM_STEPS, a.seed, overrides=over,
-                          randomization=randomize, n_envs=a.n_envs, ppo=dict(a.set), mode=dict(a.rl_mode))
+                          randomization=randomize, n_envs=a.n_envs, ppo=dict(a.set), mode=dict(a.rl_mode), init_from=a.init_from)
     except (ValueError, ConfigError) as exc:
         p.error(str(exc))
     cfg["command"] = "coopmanip train " + " ".join(a.argv)
     _, saved = train_marl(cfg, out, progress_bar=not a.no_progress, threads=a.threads)
     t = saved["training"]
+    total = (f" (with the runs it started from: {t['total_team_steps']} team-steps, {t['total_wall_time_s']:.0f} s)"
+             if "total_team_steps" in t else "")
     print(f"trained {a.algo} for {t['team_steps']} team-steps ({t['agent_steps']} agent-steps, {t['team_episodes']} team "
-          f"episodes) in {t['wall_time_s']:.0f} s, load {t['load_average'][0]:.1f} -> {out}")
+          f"episodes) in {t['wall_time_s']:.0f} s{total}, load {t['load_average'][0]:.1f} -> {out}")
     return 0

@@ -54,7 +54,7 @@ from coopmanip_env.rl_mode import EnvWrapperFaces, RLMode, RLReadyEnv
 from coopmanip_env.scenario import ScenarioConfig, make_scenario
 
 __all__ = ["MARL_ALGOS", "CRITICS", "MARL_DEFAULTS", "RandomizedRLEnv", "TeamObservation", "TeamMonitor",
-           "split_policy_class", "marl_config", "train_marl", "MARLPolicy"]
+           "split_policy_class", "marl_config", "warm_start", "POLICY_KEYS", "train_marl", "MARLPolicy"]
 
 #: algorithm -> what its critic sees
 CRITICS = {"ippo": "own", "mappo": "joint"}
@@ -238,13 +238,24 @@ def split_policy_class() -> type:
     return SplitActorCriticPolicy
 
 
+#: run-config keys of the policy itself that ``ppo=`` may carry too (``--set net_arch=[128,128]``)
+POLICY_KEYS = ("net_arch", "log_std_init")
+
+
 def marl_config(algo: str, scenario: str, team_steps: int, seed: int, *, overrides: dict | None = None,
                 mode: dict | None = None, randomization: dict | str | None = "default", n_envs: int | None = None,
-                ppo: dict | None = None) -> dict:
-    """The run config of an IPPO or MAPPO run (:data:`MARL_DEFAULTS` with the given changes)."""
+                ppo: dict | None = None, init_from: str | Path | None = None) -> dict:
+    """The run config of an IPPO or MAPPO run (:data:`MARL_DEFAULTS` with the given changes).
+
+    ``ppo``: PPO constructor arguments, or the policy's :data:`POLICY_KEYS`. ``init_from``: a
+    finished IPPO/MAPPO output directory whose weights start this run (:func:`warm_start`; its
+    algorithm, observation layout and network must match this run's; the action noise is the source's
+    unless ``log_std_init`` is given)."""
     if algo not in CRITICS:
         raise ValueError(f"algo must be one of {MARL_ALGOS}, got {algo!r}")
     cfg = copy.deepcopy(MARL_DEFAULTS)
+    ppo = dict(ppo or {})
+    policy = {k: ppo.pop(k) for k in POLICY_KEYS if k in ppo}
     unknown = sorted(set(mode or {}) - set(cfg["mode"]))
     if unknown:
         raise ValueError(f"unknown RLMode field(s) {unknown}; the fields are {sorted(cfg['mode'])}")
@@ -254,11 +265,66 @@ def marl_config(algo: str, scenario: str, team_steps: int, seed: int, *, overrid
         cfg["randomization"] = randomization
     if n_envs is not None:
         cfg["n_envs"] = int(n_envs)
-    cfg["ppo"].update(ppo or {})
+    cfg["ppo"].update(ppo)
+    if "net_arch" in policy:
+        arch = policy["net_arch"]
+        if not isinstance(arch, list) or not arch or not all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in arch):
+            raise ValueError(f"net_arch must be a non-empty list of positive layer widths, got {arch!r}")
+        cfg["net_arch"] = arch
+    if "log_std_init" in policy:
+        v = policy["log_std_init"]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not -20.0 <= v <= 2.0:
+            raise ValueError(f"log_std_init must be a number in [-20, 2] (log of the action noise's std), got {v!r}")
+        cfg["log_std_init"] = float(v)
     RLMode(**cfg["mode"])  # validated now
     DomainRandomization.from_dict(cfg["randomization"])
     cfg.update(algo=algo, critic=CRITICS[algo], scenario=scenario, team_steps=int(team_steps), seed=int(seed))
+    if init_from is not None:
+        cfg["init_from"] = _source_record(Path(init_from), cfg, reset_log_std="log_std_init" in policy)
     return cfg
+
+
+def _source_record(path: Path, cfg: dict, reset_log_std: bool) -> dict:
+    """What ``config.json`` keeps of a warm start's source run (checked against ``cfg``)."""
+    import hashlib
+
+    config_file, model_file = path / "config.json", path / "model.zip"
+    for f in (config_file, model_file):
+        if not f.is_file():
+            raise ValueError(f"init_from: {f} does not exist (a finished --algo ippo|mappo output directory holds "
+                             "config.json and model.zip)")
+    src = json.loads(config_file.read_text())
+    if src.get("algo") not in CRITICS:
+        raise ValueError(f"init_from: {path} holds a {src.get('algo')!r} run, not an ippo/mappo one")
+    for key in ("algo", "net_arch"):
+        if src.get(key) != cfg[key]:
+            raise ValueError(f"init_from: {path} has {key}={src.get(key)!r}, this run {key}={cfg[key]!r} (they must match)")
+    if src["mode"]["team_view"] != cfg["mode"]["team_view"]:
+        raise ValueError(f"init_from: {path} observes team_view={src['mode']['team_view']!r}, this run "
+                         f"{cfg['mode']['team_view']!r}: the observation layouts differ")
+    chain = list(src.get("init_from", {}).get("chain", []))
+    chain.append({"path": str(path), "team_steps": int(src.get("training", {}).get("team_steps", src["team_steps"])),
+                  "wall_time_s": src.get("training", {}).get("wall_time_s"),
+                  "command": src.get("command")})
+    return {"path": str(path), "model_sha256": hashlib.sha256(model_file.read_bytes()).hexdigest(),
+            "reset_log_std": bool(reset_log_std), "chain": chain}
+
+
+def warm_start(model: Any, cfg: dict) -> None:
+    """Load the weights of ``cfg["init_from"]``'s model into ``model`` (same shapes: checked);
+    with ``reset_log_std`` the action noise starts at this run's ``log_std_init`` instead."""
+    import torch
+    from stable_baselines3 import PPO
+
+    src = PPO.load(str(Path(cfg["init_from"]["path"]) / "model.zip"), device="cpu",
+                   custom_objects={"policy_class": split_policy_class()})
+    if src.observation_space.shape != model.observation_space.shape:
+        raise ValueError(f"init_from: the source's observation is {src.observation_space.shape}, this run's "
+                         f"{model.observation_space.shape} (another team size?)")
+    state = src.policy.state_dict()
+    if cfg["init_from"]["reset_log_std"]:
+        state["log_std"] = torch.full_like(state["log_std"], float(cfg["log_std_init"]))
+    model.policy.load_state_dict(state)
 
 
 def _base(cfg: dict) -> ScenarioConfig:
@@ -313,6 +379,8 @@ def _learn(cfg: dict, env: TeamObservation, venv: Any, n: int, monitor_file: Pat
     policy_kwargs = {"own_dim": env.own_dim, "critic": cfg["critic"], "net_arch": list(cfg["net_arch"]),
                      "log_std_init": float(cfg["log_std_init"])}
     model = PPO(split_policy_class(), monitor, policy_kwargs=policy_kwargs, verbose=0, device="cpu", **cfg["ppo"])
+    if "init_from" in cfg:
+        warm_start(model, cfg)
     t0 = time.time()
     try:
         model.learn(total_timesteps=int(cfg["team_steps"]) * n, progress_bar=cfg.get("_progress_bar", False))
@@ -322,6 +390,11 @@ def _learn(cfg: dict, env: TeamObservation, venv: Any, n: int, monitor_file: Pat
     saved["training"] = {"agent_steps": int(model.num_timesteps), "team_steps": int(model.num_timesteps) // n, "n_agents": n,
                          "team_episodes": len(monitor.episodes), "wall_time_s": time.time() - t0,
                          "load_average": list(os.getloadavg())}
+    chain = saved.get("init_from", {}).get("chain", [])
+    if chain:  # this stage and every stage before it, as a warm-started run's cost is theirs too
+        t = saved["training"]
+        t["total_team_steps"] = t["team_steps"] + sum(int(c["team_steps"]) for c in chain)
+        t["total_wall_time_s"] = t["wall_time_s"] + sum(float(c["wall_time_s"] or 0.0) for c in chain)
     return model, saved
 
 

@@ -96,3 +96,71 @@ def test_shipped_mappo_policy_loads_through_the_registry_and_acts():
     assert isinstance(policy, MARLPolicy) and policy.period == 0.1
     rec, _ = run_episode(policy, "paper-1", 0, duration=10.0)
     assert rec["steps"] == 100 and rec["success"] and rec["position_error_mm"] < 100
+
+
+def test_warm_start_continues_from_the_source_weights_and_records_the_chain(tmp_path):
+    import json
+
+    src = tmp_path / "src"
+    model, _ = train_marl(_cfg("mappo", 256), src)
+    # same weights before learning: a warm-started model with 0 updates acts as its source
+    cfg = marl_config("mappo", "paper-1", 256, 1, overrides=SMOKE, n_envs=2, ppo={"n_steps": 64, "batch_size": 128},
+                      init_from=src)
+    fresh = marl_config("mappo", "paper-1", 256, 1, overrides=SMOKE, n_envs=2, ppo={"n_steps": 64, "batch_size": 128})
+    env = make_team_env(cfg, randomized=False)
+    venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 1, num_cpus=0, base_class="stable_baselines3")
+    kwargs = {"own_dim": env.own_dim, "critic": "joint", "net_arch": [64, 64]}
+    from baselines.rl.marl import warm_start
+
+    x = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (5, env.observation_space("agent_0").shape[0])),
+                        dtype=torch.float32)
+    torch.manual_seed(5)  # SuperSuit's VecEnv cannot take PPO(seed=...)
+    started = PPO(split_policy_class(), venv, policy_kwargs=kwargs, n_steps=64, batch_size=64)
+    warm_start(started, cfg)
+    untouched = PPO(split_policy_class(), venv, policy_kwargs=kwargs, n_steps=64, batch_size=64)
+    with torch.no_grad():
+        a_src = model.policy(x, deterministic=True)[0]
+        np.testing.assert_array_equal(started.policy(x, deterministic=True)[0].numpy(), a_src.numpy())
+        assert not np.array_equal(untouched.policy(x, deterministic=True)[0].numpy(), a_src.numpy())
+        np.testing.assert_array_equal(started.policy.log_std.numpy(), model.policy.log_std.numpy())
+    # log_std_init given: the action noise restarts there, the weights stay the source's
+    cfg_noise = marl_config("mappo", "paper-1", 256, 1, overrides=SMOKE, n_envs=2,
+                            ppo={"n_steps": 64, "batch_size": 128, "log_std_init": -2.5}, init_from=src)
+    assert "log_std_init" not in cfg_noise["ppo"] and cfg_noise["init_from"]["reset_log_std"]
+    warm_start(started, cfg_noise)
+    np.testing.assert_allclose(started.policy.log_std.detach().numpy(), -2.5)
+    # the chained run's record: its own steps and the source's
+    _, saved = train_marl(cfg, tmp_path / "next")
+    t, src_cfg = saved["training"], json.loads((src / "config.json").read_text())
+    assert t["total_team_steps"] == t["team_steps"] + src_cfg["training"]["team_steps"]
+    assert saved["init_from"]["chain"][0]["team_steps"] == src_cfg["training"]["team_steps"]
+    assert "total_team_steps" not in fresh
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    ({"mode": {"team_view": "own"}}, "team_view"),
+    ({"ppo": {"net_arch": [32]}}, "net_arch"),
+    ({"algo": "ippo"}, "algo"),
+])
+def test_warm_start_refuses_a_source_of_another_layout(tmp_path, change, match):
+    train_marl(_cfg("mappo", 128), tmp_path)
+    kwargs = {"overrides": SMOKE, "mode": change.get("mode"), "ppo": change.get("ppo"), "init_from": tmp_path}
+    with pytest.raises(ValueError, match=match):
+        marl_config(change.get("algo", "mappo"), "paper-1", 128, 0, **kwargs)
+    with pytest.raises(ValueError, match="does not exist"):
+        marl_config("mappo", "paper-1", 128, 0, init_from=tmp_path / "nothing")
+    with pytest.raises(ValueError, match="log_std_init"):
+        marl_config("mappo", "paper-1", 128, 0, ppo={"log_std_init": "big"})
+    with pytest.raises(ValueError, match="net_arch"):
+        marl_config("mappo", "paper-1", 128, 0, ppo={"net_arch": [0]})
+
+
+def test_cli_init_from_only_for_multi_agent_learners(tmp_path, capsys):
+    from baselines.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--algo", "ppo", "--init-from", str(tmp_path), "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2 and "--init-from" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--algo", "mappo", "--init-from", str(tmp_path / "none"), "--out", str(tmp_path / "y")])
+    assert exc.value.code == 2 and "does not exist" in capsys.readouterr().err
