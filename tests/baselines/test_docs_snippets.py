@@ -1,4 +1,5 @@
-"""The README's TorchRL snippet runs (skipped where torchrl is not installed: it is no dependency)."""
+"""The README's TorchRL snippet runs and its assertions on the rollout hold (skipped where the
+optional `torchrl` extra is not installed)."""
 
 import importlib.util
 import re
@@ -16,7 +17,7 @@ def _snippet(marker: str) -> str:
     return m.group(1)
 
 
-@pytest.mark.skipif(importlib.util.find_spec("torchrl") is None, reason="torchrl is not installed (not a dependency)")
+@pytest.mark.skipif(importlib.util.find_spec("torchrl") is None, reason="torchrl is not installed (extra `torchrl`)")
 def test_torchrl_snippet_runs():
     exec(compile(_snippet("<!-- torchrl-snippet -->"), "README.md:torchrl", "exec"), {})
 
