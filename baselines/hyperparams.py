@@ -123,8 +123,8 @@ MARL_DEFAULTS: dict[str, Any] = {
                   "initial_pose_noise_std": 0.05},
     # coopmanip_env.rl_mode.RLMode: bounded reward, own credit with a squeeze penalty (the shipped
     # centralized PPO squeezes: 9x the scripted force fuel), neighbours' outputs observed
-    "mode": {"reward": "bounded", "reward_scale": 1.0, "squeeze_weight": 0.1, "credit": "own", "team_view": "neighbours",
-             "frame": "reference"},
+    "mode": {"reward": "bounded", "reward_scale": 1.0, "coarse_scale": 0.0, "coarse_weight": 0.5, "squeeze_weight": 0.1,
+             "credit": "own", "team_view": "neighbours", "frame": "reference"},
     # fault (probability 0.5, any time, one agent, per axis 0.3-1), saturation (0.4-1 N, N m,
     # probability 0.5), mass 0.7-1.4: the paper's two-agent fault schedule stays held out
     "randomization": {"fault": {"probability": 0.5, "time": None, "efficiency": [0.3, 1.0], "per_axis": True},

@@ -31,7 +31,11 @@ plain env's reward; ``(w_p, w_o, w_u) = reward_weights``, ``(s_p, s_o) = reward_
 With ``squeeze_weight = 0`` and ``reward="linear"`` the team reward is the plain env's reward.
 
 **Reward.** ``"bounded"``: ``exp(-c / reward_scale)`` in (0, 1], every step kept is worth
-having, so ending the episode early never pays. ``"linear"``: ``-c``, and at a termination the
+having, so ending the episode early never pays. With ``coarse_scale = S > 0`` it has two scales,
+``(1 - w) exp(-c / reward_scale) + w exp(-c / S)`` (``w = coarse_weight``), still in (0, 1]: a fine
+scale (a few millimetres' cost) rewards precision but is flat, so gives no gradient, far from the
+reference, where the coarse one still does (the object is lost at ``|p~| = max_position_error``,
+a cost of 10 in the presets: ``exp(-10 / 5) = 0.14``). ``"linear"``: ``-c``, and at a termination the
 step's reward also carries ``-(steps left) * c``: the object stays lost at that cost for the
 rest of the episode.
 
@@ -76,7 +80,7 @@ from coopmanip_env.observation import OBS, ObservationLayout
 from coopmanip_env.scenario import ConfigError, ScenarioConfig, grasp_points_on_faces, make_scenario
 
 __all__ = ["RLMode", "RLReadyEnv", "EnvWrapperFaces", "OBS_SCALES", "rl_observation_layout", "internal_wrench",
-           "tracking_and_effort",
+           "tracking_and_effort", "bounded_reward",
            "team_rewards", "step_costs"]
 
 REWARDS = ("bounded", "linear")
@@ -103,6 +107,8 @@ class RLMode:
     - ``reward`` = ``"bounded"``: ``exp(-cost / reward_scale)`` in (0, 1]; ``"linear"``: ``-cost``
       plus the termination penalty;
     - ``reward_scale`` = 1.0: cost at which the bounded reward is 1/e (> 0);
+    - ``coarse_scale`` = 0.0: the bounded reward's second, coarse scale (> 0), or 0: none;
+    - ``coarse_weight`` = 0.5: its weight ``w`` in [0, 1];
     - ``squeeze_weight`` = 0.0: weight of the internal-force (squeezing) cost (>= 0);
     - ``credit`` = ``"team"``: every agent gets the team reward; ``"own"``: shared tracking plus
       the agent's own effort and squeezing;
@@ -113,6 +119,8 @@ class RLMode:
 
     reward: str = "bounded"
     reward_scale: float = 1.0
+    coarse_scale: float = 0.0
+    coarse_weight: float = 0.5
     squeeze_weight: float = 0.0
     credit: str = "team"
     team_view: str = "own"
@@ -123,12 +131,17 @@ class RLMode:
             value = getattr(self, name)
             if value not in allowed:
                 raise ConfigError(f"RLMode.{name} must be one of {allowed}, got {value!r}")
-        for name, positive in (("reward_scale", True), ("squeeze_weight", False)):
+        for name, positive in (("reward_scale", True), ("coarse_scale", False), ("coarse_weight", False),
+                               ("squeeze_weight", False)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not np.isfinite(value) \
                     or (value <= 0 if positive else value < 0):
                 raise ConfigError(f"RLMode.{name} must be a finite number {'> 0' if positive else '>= 0'}, got {value!r}")
             object.__setattr__(self, name, float(value))
+        if self.coarse_weight > 1:
+            raise ConfigError(f"RLMode.coarse_weight must lie in [0, 1], got {self.coarse_weight!r}")
+        if self.coarse_scale > 0 and self.reward != "bounded":
+            raise ConfigError(f"RLMode.coarse_scale is a scale of the bounded reward, not of reward={self.reward!r}")
 
 
 def rl_observation_layout(team_view: str, n_agents: int) -> ObservationLayout:
@@ -199,6 +212,14 @@ def step_costs(position_error: float, orientation_error: float, produced: np.nda
         squeeze = np.zeros(len(x))
     own = track + w_u * effort + squeeze_weight * squeeze
     return float(track + w_u * effort.mean() + squeeze_weight * squeeze.mean()), own
+
+
+def bounded_reward(cost: float, mode: RLMode) -> float:
+    """The bounded reward of a step's ``cost`` (module docstring): in (0, 1], 1 at cost 0."""
+    r = float(np.exp(-cost / mode.reward_scale))
+    if mode.coarse_scale > 0:
+        r = (1.0 - mode.coarse_weight) * r + mode.coarse_weight * float(np.exp(-cost / mode.coarse_scale))
+    return r
 
 
 class EnvWrapperFaces:
@@ -327,7 +348,7 @@ class RLReadyEnv(EnvWrapperFaces, ParallelEnv):
 
     def _reward(self, cost: float, terminated: bool) -> float:
         if self.mode.reward == "bounded":
-            return float(np.exp(-cost / self.mode.reward_scale))
+            return bounded_reward(cost, self.mode)
         left = self.max_steps - self._k if terminated else 0
         return -cost * (1 + left)
 
