@@ -216,7 +216,9 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--seed", type=_seed, default=0,
                    help="seed of the learner and of the copies (copy b: seed + b; default: %(default)s)")
     p.add_argument("--out", required=True, type=_out_dir, help="output directory")
-    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in OUT/checkpoints")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the newest checkpoint in OUT/checkpoints, with the run's saved config "
+                        "(--timesteps may raise the total; none there: start from scratch)")
     p.add_argument("--dt", type=_positive_float, default=None,
                    help=f"control period [s] (default from baselines.hyperparams: {d['dt']:g} s); the sub-steps then keep the "
                         f"physics step at {training.PHYSICS_DT:g} s")
@@ -240,7 +242,7 @@ def _add_train(sub: Any) -> None:
     p.add_argument("--env-set", nargs="*", default=[], type=_kv, metavar="KEY=VALUE",
                    help="override a scenario field for training (JSON value), e.g. reward_weights=[1,1,0.1]")
     p.add_argument("--checkpoint-freq", type=_positive_int, default=training.CHECKPOINT_FREQ,
-                   help="checkpoint every this many timesteps (default: %(default)s)")
+                   help="checkpoint every this many timesteps (--algo ippo|mappo: team-steps; default: %(default)s)")
     p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default: %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: %(default)s)")

@@ -69,31 +69,39 @@ def run_rllib_train(a: argparse.Namespace) -> int:
 
 
 def run_marl_train(a: argparse.Namespace) -> int:
-    """Train IPPO or MAPPO with the train subcommand's arguments; usage errors exit 2."""
+    """Train IPPO or MAPPO with the train subcommand's arguments (``--resume``: continue from the
+    newest checkpoint with the saved config, ``--timesteps`` raising the total); usage errors exit 2."""
     from baselines.rl import train as training
     from baselines.rl.marl import marl_config, train_marl
     from coopmanip_env.scenario import ConfigError
 
     p: argparse.ArgumentParser = a.parser
     out = Path(a.out)
-    if (out / "model.zip").exists():
-        p.error(f"{out / 'model.zip'} exists: choose another --out")
-    unsupported = [flag for flag, given in (("--resume", a.resume), ("--adapter", a.adapter is not None),
-                                            ("--fields", a.fields is not None)) if given]
+    if (out / training.MODEL_FILE).exists() and not a.resume:
+        p.error(f"{out / training.MODEL_FILE} exists: choose another --out or pass --resume")
+    unsupported = [flag for flag, given in (("--adapter", a.adapter is not None), ("--fields", a.fields is not None)) if given]
     if unsupported:
-        p.error(f"{', '.join(unsupported)}: not available with --algo {a.algo} (no checkpoints; RL-ready observation)")
-    over = _scenario_overrides(a)
-    try:
-        randomize = training.parse_randomize(a.randomize) if a.randomize is not None else "default"
-        cfg = marl_config(a.algo, a.scenario, a.timesteps or DEFAULT_TEAM_STEPS, a.seed, overrides=over,
-                          randomization=randomize, n_envs=a.n_envs, ppo=dict(a.set), mode=dict(a.rl_mode), init_from=a.init_from)
-    except (ValueError, ConfigError) as exc:
-        p.error(str(exc))
-    cfg["command"] = "coopmanip train " + " ".join(a.argv)
-    _, saved = train_marl(cfg, out, progress_bar=not a.no_progress, threads=a.threads)
+        p.error(f"{', '.join(unsupported)}: not available with --algo {a.algo} (RL-ready observation)")
+    ckpt = training.latest_checkpoint(out)
+    if ckpt is not None and not a.resume:
+        p.error(f"{out / training.CKPT_DIR} holds checkpoints of an earlier run: pass --resume or choose another --out")
+    if a.resume and ckpt is not None:
+        cfg: dict = {"team_steps": a.timesteps} if a.timesteps is not None else {}
+        print(f"resuming {out} from its checkpoint at team-step {ckpt[1]} (its config.json)")
+    else:
+        over = _scenario_overrides(a)
+        try:
+            randomize = training.parse_randomize(a.randomize) if a.randomize is not None else "default"
+            cfg = marl_config(a.algo, a.scenario, a.timesteps or DEFAULT_TEAM_STEPS, a.seed, overrides=over,
+                              randomization=randomize, n_envs=a.n_envs, ppo=dict(a.set), mode=dict(a.rl_mode),
+                              init_from=a.init_from, checkpoint_freq=a.checkpoint_freq)
+        except (ValueError, ConfigError) as exc:
+            p.error(str(exc))
+        cfg["command"] = "coopmanip train " + " ".join(a.argv)
+    _, saved = train_marl(cfg, out, progress_bar=not a.no_progress, threads=a.threads, resume=a.resume)
     t = saved["training"]
     total = (f" (with the runs it started from: {t['total_team_steps']} team-steps, {t['total_wall_time_s']:.0f} s)"
              if "total_team_steps" in t else "")
-    print(f"trained {a.algo} for {t['team_steps']} team-steps ({t['agent_steps']} agent-steps, {t['team_episodes']} team "
+    print(f"trained {saved['algo']} for {t['team_steps']} team-steps ({t['agent_steps']} agent-steps, {t['team_episodes']} team "
           f"episodes) in {t['wall_time_s']:.0f} s{total}, load {t['load_average'][0]:.1f} -> {out}")
     return 0

@@ -28,6 +28,14 @@ efficiencies except by chance of the uniform draws), vectorized by SuperSuit and
 records both. :class:`TeamMonitor` writes ``monitor.csv`` with one row per *team* episode
 (the team return, the sum of the mode's ``team_reward``; its length in team-steps) and gives
 SB3 one ``episode`` info per team episode, so ``rollout/ep_rew_mean`` is the team return.
+
+**Checkpoints and resuming** (as :mod:`baselines.rl.train`): ``config.json`` is written when a run
+starts (``training.finished: False``) and updated at every checkpoint; a checkpoint
+``OUT/checkpoints/model_<team-step>_steps.zip`` (the PPO model with its optimizer state) is saved
+every ``checkpoint_freq`` team-steps. ``train_marl(cfg, out, resume=True)`` (``coopmanip train
+--algo mappo ... --out OUT --resume``) continues from the newest one with the saved config;
+``monitor.csv`` is appended row by row while training, a resumed session writes
+``resumed_<team-step>.monitor.csv`` (:func:`baselines.rl.train.read_monitor` reads them as one list).
 """
 
 from __future__ import annotations
@@ -44,17 +52,28 @@ import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from baselines.hyperparams import MARL_ALGOS, MARL_DEFAULTS
 from baselines.rl.randomization import DomainRandomization, plant_seed
-from baselines.study.outputs import OutputFolder
+from baselines.rl.train import (
+    CHECKPOINT_FREQ,
+    CKPT_DIR,
+    CKPT_PREFIX,
+    CONFIG_FILE,
+    latest_checkpoint,
+    monitor_name,
+    resume_point,
+    save_config,
+)
+from baselines.study.outputs import OutputFolder, atomic_target
 from coopmanip_env.env import CoopManipEnv
 from coopmanip_env.rl_mode import EnvWrapperFaces, RLMode, RLReadyEnv
 from coopmanip_env.scenario import ScenarioConfig, make_scenario
 
 __all__ = ["MARL_ALGOS", "CRITICS", "MARL_DEFAULTS", "RandomizedRLEnv", "TeamObservation", "TeamMonitor",
-           "split_policy_class", "marl_config", "warm_start", "POLICY_KEYS", "train_marl", "MARLPolicy"]
+           "split_policy_class", "marl_config", "warm_start", "POLICY_KEYS", "train_marl", "TeamCheckpoint", "MARLPolicy"]
 
 #: algorithm -> what its critic sees
 CRITICS = {"ippo": "own", "mappo": "joint"}
@@ -149,7 +168,8 @@ class TeamMonitor(VecEnvWrapper):
         self._file = None
         if filename is not None:
             self._file = open(filename, "w", newline="")  # closed in close()
-            self._file.write(json.dumps({"t_start": self._t0, "unit": "team episodes, length in team-steps"}) + "\n")
+            # a "#" comment line, as SB3's Monitor, so that CSV readers skip it
+            self._file.write("#" + json.dumps({"t_start": self._t0, "unit": "team episodes, length in team-steps"}) + "\n")
             self._writer = csv.writer(self._file)
             self._writer.writerow(["r", "l", "t"])
 
@@ -184,6 +204,37 @@ class TeamMonitor(VecEnvWrapper):
             self._file.close()
             self._file = None
         self.venv.close()
+
+
+class TeamCheckpoint(CheckpointCallback):
+    """SB3's ``CheckpointCallback`` counting team-steps (SB3 counts agent-steps, ``n_agents`` per
+    team-step): ``out/checkpoints/model_<team-step>_steps.zip`` (the PPO model with its optimizer
+    state, written atomically) at the first step at or past every multiple of ``freq`` team-steps,
+    counted from the run's start (so a resumed session keeps the grid); then ``on_save(team_step)``."""
+
+    def __init__(self, out: Path, n_agents: int, freq: int, on_save: Any) -> None:
+        super().__init__(save_freq=int(freq), save_path=str(Path(out) / CKPT_DIR), name_prefix=CKPT_PREFIX)
+        self.n_agents, self.on_save = int(n_agents), on_save
+        self._last = 0
+
+    def _team_step(self) -> int:
+        return int(self.model.num_timesteps) // self.n_agents
+
+    def _checkpoint_path(self, checkpoint_type: str = "", extension: str = "") -> str:
+        return str(Path(self.save_path) / f"{self.name_prefix}_{checkpoint_type}{self._team_step()}_steps.{extension}")
+
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        self._last = self._team_step() // self.save_freq
+
+    def _on_step(self) -> bool:
+        k = self._team_step() // self.save_freq
+        if k > self._last:
+            self._last = k
+            with atomic_target(self._checkpoint_path(extension="zip")) as tmp:  # an interrupt leaves no half zip
+                self.model.save(tmp)
+            self.on_save(self._team_step())
+        return True
 
 
 @functools.cache
@@ -244,15 +295,18 @@ POLICY_KEYS = ("net_arch", "log_std_init")
 
 def marl_config(algo: str, scenario: str, team_steps: int, seed: int, *, overrides: dict | None = None,
                 mode: dict | None = None, randomization: dict | str | None = "default", n_envs: int | None = None,
-                ppo: dict | None = None, init_from: str | Path | None = None) -> dict:
+                ppo: dict | None = None, init_from: str | Path | None = None,
+                checkpoint_freq: int = CHECKPOINT_FREQ) -> dict:
     """The run config of an IPPO or MAPPO run (:data:`MARL_DEFAULTS` with the given changes).
 
     ``ppo``: PPO constructor arguments, or the policy's :data:`POLICY_KEYS`. ``init_from``: a
     finished IPPO/MAPPO output directory whose weights start this run (:func:`warm_start`; its
     algorithm, observation layout and network must match this run's; the action noise is the source's
-    unless ``log_std_init`` is given)."""
+    unless ``log_std_init`` is given). ``checkpoint_freq``: team-steps between checkpoints."""
     if algo not in CRITICS:
         raise ValueError(f"algo must be one of {MARL_ALGOS}, got {algo!r}")
+    if isinstance(checkpoint_freq, bool) or not isinstance(checkpoint_freq, int) or checkpoint_freq < 1:
+        raise ValueError(f"checkpoint_freq must be a positive number of team-steps, got {checkpoint_freq!r}")
     cfg = copy.deepcopy(MARL_DEFAULTS)
     ppo = dict(ppo or {})
     policy = {k: ppo.pop(k) for k in POLICY_KEYS if k in ppo}
@@ -268,7 +322,8 @@ def marl_config(algo: str, scenario: str, team_steps: int, seed: int, *, overrid
     cfg["ppo"].update(ppo)
     if "net_arch" in policy:
         arch = policy["net_arch"]
-        if not isinstance(arch, list) or not arch or not all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in arch):
+        widths_ok = isinstance(arch, list) and all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in arch)
+        if not widths_ok or not arch:
             raise ValueError(f"net_arch must be a non-empty list of positive layer widths, got {arch!r}")
         cfg["net_arch"] = arch
     if "log_std_init" in policy:
@@ -278,7 +333,8 @@ def marl_config(algo: str, scenario: str, team_steps: int, seed: int, *, overrid
         cfg["log_std_init"] = float(v)
     RLMode(**cfg["mode"])  # validated now
     DomainRandomization.from_dict(cfg["randomization"])
-    cfg.update(algo=algo, critic=CRITICS[algo], scenario=scenario, team_steps=int(team_steps), seed=int(seed))
+    cfg.update(algo=algo, critic=CRITICS[algo], scenario=scenario, team_steps=int(team_steps), seed=int(seed),
+               checkpoint_freq=checkpoint_freq)
     if init_from is not None:
         cfg["init_from"] = _source_record(Path(init_from), cfg, reset_log_std="log_std_init" in policy)
     return cfg
@@ -341,61 +397,109 @@ def make_team_env(cfg: dict, randomized: bool = True, **overrides: Any) -> TeamO
     return TeamObservation(RandomizedRLEnv(base, RLMode(**cfg["mode"]), rand))
 
 
-def train_marl(cfg: dict, out: str | Path | None = None, progress_bar: bool = False, threads: int = 1) -> tuple[Any, dict]:
-    """Train the run of ``cfg`` (:func:`marl_config`); returns (SB3 PPO model, saved config). With
-    ``out``: ``model.zip``, ``config.json`` (team- and agent-steps, wall time, load) and ``monitor.csv``
-    there, each written atomically and listed in ``manifest.json`` (:class:`baselines.study.outputs.OutputFolder`)."""
+def train_marl(cfg: dict, out: str | Path | None = None, progress_bar: bool = False, threads: int = 1,
+               resume: bool = False, callback: Any = None) -> tuple[Any, dict]:
+    """Train the run of ``cfg`` (:func:`marl_config`); returns (SB3 PPO model, saved config).
+
+    With ``out``: ``config.json`` at the start (``training.finished: False``, updated at every
+    checkpoint), checkpoints in ``out/checkpoints`` every ``cfg["checkpoint_freq"]`` team-steps,
+    ``monitor.csv`` appended while training; then ``model.zip`` and the final ``config.json`` (team-
+    and agent-steps, wall time, load), written atomically and listed with the monitor files in
+    ``manifest.json`` (:class:`baselines.study.outputs.OutputFolder`; ``partial`` if interrupted).
+    ``resume``: continue from the newest checkpoint in ``out`` with the saved config (``cfg`` may
+    then hold only ``team_steps``, which raises the total); without one, start from scratch. A
+    fresh start refuses an ``out`` holding checkpoints (``ValueError``): they would mix two runs.
+    ``callback``: an SB3 callback run after the checkpointing one (e.g. to watch the run)."""
     import supersuit as ss
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
     torch.set_num_threads(int(threads))
-    cfg = {**cfg, "_progress_bar": progress_bar}
-    set_random_seed(cfg["seed"])  # numpy, random, torch; SuperSuit's VecEnv cannot be seeded through SB3
+    ckpt = None
+    if out is not None:
+        out = Path(out)
+        if not resume and latest_checkpoint(out) is not None:
+            raise ValueError(f"{out / CKPT_DIR} holds checkpoints of an earlier run: resume it or choose another out")
+        cfg, ckpt = resume_point(out, cfg, resume, "team_steps")
+    elif resume:
+        raise ValueError("resume needs the run's output directory (out)")
+    if ckpt is None and "critic" not in cfg:
+        raise ValueError(f"cfg: no checkpoint to resume from in {out}, so a whole run config (marl_config) is needed, "
+                         f"got the keys {sorted(cfg)}")
+    start = ckpt[1] if ckpt is not None else 0
+    # a resumed session draws new episodes rather than replaying the first session's from its seed
+    seed = int(cfg["seed"]) if start == 0 else int(np.random.SeedSequence([int(cfg["seed"]), start]).generate_state(1)[0])
+    cfg = {**cfg, "_progress_bar": progress_bar, "_session_seed": seed}
+    set_random_seed(seed)  # numpy, random, torch; SuperSuit's VecEnv cannot be seeded through SB3
     env = make_team_env(cfg)
     n = len(env.possible_agents)
     venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), int(cfg["n_envs"]), num_cpus=0,
                                  base_class="stable_baselines3")
-    venv.venv.reset(seed=cfg["seed"])  # copy j: seed + j (then each stream continues)
+    venv.venv.reset(seed=seed)  # copy j: seed + j (then each stream continues)
     if out is None:
-        return _learn(cfg, env, venv, n, None, None)
+        return _learn(cfg, env, venv, n, None, None, callback)
     command = str(cfg.get("command") or "coopmanip train --algo " + cfg["algo"]).split()
     with OutputFolder(out, command=command, config={k: cfg[k] for k in ("algo", "scenario", "seed", "team_steps")}) as folder:
-        with folder.target("monitor.csv") as monitor_tmp:
-            model, saved = _learn(cfg, env, venv, n, monitor_tmp, folder)
+        model, saved = _learn(cfg, env, venv, n, out, ckpt, callback)
         with folder.target("model.zip") as tmp:
             model.save(tmp)
-        folder.write_json("config.json", saved)
+        folder.write_json(CONFIG_FILE, saved)
+        for f in sorted(out.glob("*monitor.csv")):
+            folder.record(f.name)
     return model, saved
 
 
-def _learn(cfg: dict, env: TeamObservation, venv: Any, n: int, monitor_file: Path | None, folder: Any) -> tuple[Any, dict]:
-    """PPO with the split policy on ``venv`` for the run's team-steps; (model, config with the training record)."""
+def _learn(cfg: dict, env: TeamObservation, venv: Any, n: int, out: Path | None,
+           ckpt: tuple[Path, int] | None, extra: Any = None) -> tuple[Any, dict]:
+    """PPO with the split policy on ``venv`` up to the run's team-steps, from scratch (warm-started
+    if ``init_from``) or from the checkpoint ``ckpt`` (path, team-step); (model, config with the
+    training record). With ``out``: the monitor, checkpoints and ``config.json`` updates there."""
     import os
 
     from stable_baselines3 import PPO
 
-    monitor = TeamMonitor(venv, n, monitor_file)
-    policy_kwargs = {"own_dim": env.own_dim, "critic": cfg["critic"], "net_arch": list(cfg["net_arch"]),
-                     "log_std_init": float(cfg["log_std_init"])}
-    model = PPO(split_policy_class(), monitor, policy_kwargs=policy_kwargs, verbose=0, device="cpu", **cfg["ppo"])
-    if "init_from" in cfg:
-        warm_start(model, cfg)
+    start = ckpt[1] if ckpt is not None else 0
+    monitor = TeamMonitor(venv, n, None if out is None else out / monitor_name(start))
+    prior = cfg.get("training", {}) if ckpt is not None else {}
+    if ckpt is not None:  # the checkpoint's weights and optimizer state; a warm start was applied when the run began
+        model = PPO.load(str(ckpt[0]), env=monitor, device="cpu", custom_objects={"policy_class": split_policy_class()})
+    else:
+        policy_kwargs = {"own_dim": env.own_dim, "critic": cfg["critic"], "net_arch": list(cfg["net_arch"]),
+                         "log_std_init": float(cfg["log_std_init"])}
+        model = PPO(split_policy_class(), monitor, policy_kwargs=policy_kwargs, verbose=0, device="cpu", **cfg["ppo"])
+        if "init_from" in cfg:
+            warm_start(model, cfg)
+    sessions = list(prior.get("sessions", [])) + [{"from_team_step": start, "seed": cfg["_session_seed"]}]
     t0 = time.time()
+
+    def record(finished: bool) -> dict:
+        saved = {k: v for k, v in copy.deepcopy(cfg).items() if not k.startswith("_")}
+        # wall time summed over sessions, each up to its last checkpoint (later work is trained again)
+        t: dict[str, Any] = {
+            "agent_steps": int(model.num_timesteps), "team_steps": int(model.num_timesteps) // n, "n_agents": n,
+            "team_episodes": int(prior.get("team_episodes", 0)) + len(monitor.episodes),
+            "wall_time_s": float(prior.get("wall_time_s", 0.0)) + time.time() - t0,
+            "load_average": list(os.getloadavg()), "finished": finished, "sessions": sessions}
+        saved["training"] = t
+        chain = saved.get("init_from", {}).get("chain", [])
+        if chain:  # this stage and every stage before it, as a warm-started run's cost is theirs too
+            t["total_team_steps"] = t["team_steps"] + sum(int(c["team_steps"]) for c in chain)
+            t["total_wall_time_s"] = t["wall_time_s"] + sum(float(c["wall_time_s"] or 0.0) for c in chain)
+        return saved
+
+    callbacks = [] if extra is None else [extra]
+    if out is not None:
+        save_config(record(False), out / CONFIG_FILE)
+        callbacks.insert(0, TeamCheckpoint(out, n, int(cfg.get("checkpoint_freq", CHECKPOINT_FREQ)),
+                                           lambda _: save_config(record(False), out / CONFIG_FILE)))
+    remaining = int(cfg["team_steps"]) * n - int(model.num_timesteps)
     try:
-        model.learn(total_timesteps=int(cfg["team_steps"]) * n, progress_bar=cfg.get("_progress_bar", False))
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), progress_bar=cfg.get("_progress_bar", False),
+                        reset_num_timesteps=ckpt is None)
     finally:
         monitor.close()
-    saved = {k: v for k, v in copy.deepcopy(cfg).items() if not k.startswith("_")}
-    saved["training"] = {"agent_steps": int(model.num_timesteps), "team_steps": int(model.num_timesteps) // n, "n_agents": n,
-                         "team_episodes": len(monitor.episodes), "wall_time_s": time.time() - t0,
-                         "load_average": list(os.getloadavg())}
-    chain = saved.get("init_from", {}).get("chain", [])
-    if chain:  # this stage and every stage before it, as a warm-started run's cost is theirs too
-        t = saved["training"]
-        t["total_team_steps"] = t["team_steps"] + sum(int(c["team_steps"]) for c in chain)
-        t["total_wall_time_s"] = t["wall_time_s"] + sum(float(c["wall_time_s"] or 0.0) for c in chain)
-    return model, saved
+    return model, record(True)
 
 
 class MARLPolicy:

@@ -178,6 +178,26 @@ def latest_checkpoint(out: Path) -> tuple[Path, int] | None:
     return best
 
 
+def monitor_name(start: int) -> str:
+    """The monitor file of a training session starting at step ``start`` (0: the first session):
+    ``monitor.csv``, then ``resumed_<start>.monitor.csv`` (SB3's monitor names end in ``monitor.csv``)."""
+    return "monitor.csv" if start == 0 else f"resumed_{int(start)}.monitor.csv"
+
+
+def resume_point(out: Path, cfg: dict, resume: bool, steps_key: str = "timesteps") -> tuple[dict, tuple[Path, int] | None]:
+    """(the config to train, the newest checkpoint or None). Resuming from a checkpoint, the config
+    is the run's ``out/config.json``, its ``steps_key`` total raised to ``cfg[steps_key]`` if that is
+    larger (``cfg`` may hold that key only); ``resume`` without a checkpoint says so and keeps ``cfg``."""
+    ckpt = latest_checkpoint(out) if resume else None
+    if resume and ckpt is None:
+        print(f"--resume: no checkpoint in {out / CKPT_DIR}; starting from scratch")
+    if ckpt is not None:
+        saved = json.loads((out / CONFIG_FILE).read_text())
+        saved[steps_key] = max(int(cfg.get(steps_key, saved[steps_key])), int(saved[steps_key]))
+        cfg = saved
+    return copy.deepcopy(cfg), ckpt
+
+
 def _json_default(o: Any) -> Any:
     if isinstance(o, (np.floating, np.integer)):
         return o.item()
@@ -251,18 +271,10 @@ def _train_into(folder: OutputFolder, cfg: dict, resume: bool, progress_bar: boo
 
     torch.set_num_threads(int(threads))
     out = folder.path
-    ckpt = latest_checkpoint(out) if resume else None
-    if resume and ckpt is None:
-        print(f"--resume: no checkpoint in {out / CKPT_DIR}; starting from scratch")
-    if ckpt is not None:
-        saved = json.loads((out / CONFIG_FILE).read_text())
-        saved["timesteps"] = max(int(cfg.get("timesteps", saved["timesteps"])), saved["timesteps"]) if cfg else saved["timesteps"]
-        cfg = saved
-    cfg = copy.deepcopy(cfg)
+    cfg, ckpt = resume_point(out, cfg, resume)
     cls = algo_class(cfg["algo"])
     start = ckpt[1] if ckpt is not None else 0
-    # VecMonitor's file names must end in "monitor.csv"; a resumed session writes its own file
-    monitor = out / ("monitor.csv" if start == 0 else f"resumed_{start}.monitor.csv")
+    monitor = out / monitor_name(start)  # a resumed session writes its own file
     venv = make_vec_env(cfg, cfg["seed"], monitor_file=str(monitor))
     on_policy = cfg["algo"] == "ppo"
     norm = cfg["env"]["normalize"]
@@ -317,7 +329,9 @@ def _train_into(folder: OutputFolder, cfg: dict, resume: bool, progress_bar: boo
 
 
 def read_monitor(out: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(timesteps at each episode end, episode reward) from the run's monitor files."""
+    """(timesteps at each episode end, episode reward) from the run's monitor files (the units of
+    their lengths and file names: team-steps for IPPO/MAPPO). A session's episodes past the step
+    the next session resumed from (its checkpoint) are left out: that stretch was trained again."""
     import csv
 
     def offset(p: Path) -> int:
@@ -326,8 +340,9 @@ def read_monitor(out: Path) -> tuple[np.ndarray, np.ndarray]:
 
     xs, ys = [], []
     files = sorted([p for p in out.glob("*monitor.csv")], key=offset)
-    for f in files:
+    for i, f in enumerate(files):
         start = offset(f)
+        end = offset(files[i + 1]) if i + 1 < len(files) else None
         with f.open() as fh:
             rows = [r for r in csv.reader(fh) if r and not r[0].startswith("#")]
         if not rows:
@@ -337,6 +352,8 @@ def read_monitor(out: Path) -> tuple[np.ndarray, np.ndarray]:
         steps = start
         for r in rows[1:]:
             steps += int(float(r[il]))
+            if end is not None and steps > end:
+                break
             xs.append(steps)
             ys.append(float(r[ir]))
     return np.array(xs), np.array(ys)

@@ -200,6 +200,13 @@ class OutputFolder:
         self._update()
         return final
 
+    def record(self, name: str) -> pathlib.Path:
+        """Record ``name``, a file the command wrote in place rather than through :meth:`target`
+        (e.g. a log appended while it runs, so that it can be watched), with its size and digest now."""
+        if not (self.path / name).is_file():
+            raise FileNotFoundError(f"OutputFolder.record: {self.path / name} is not a file")
+        return self._record(name)
+
     @contextlib.contextmanager
     def target(self, name: str) -> Iterator[pathlib.Path]:
         """A temporary path for ``name`` (a file in the folder, subfolders allowed): renamed and

@@ -1,6 +1,8 @@
 """IPPO and MAPPO on SB3 (baselines.rl.marl): the split policy, team-step accounting, one monitor
 row per team episode, randomization by default, and a trained actor that runs any team size."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ pytest.importorskip("supersuit")
 torch = pytest.importorskip("torch")
 ss = pytest.importorskip("supersuit")
 from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 from baselines.rl.marl import MARL_DEFAULTS, MARLPolicy, make_team_env, marl_config, split_policy_class, train_marl  # noqa: E402
 from baselines.study.policies import run_rl  # noqa: E402
@@ -164,3 +167,109 @@ def test_cli_init_from_only_for_multi_agent_learners(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["train", "--algo", "mappo", "--init-from", str(tmp_path / "none"), "--out", str(tmp_path / "y")])
     assert exc.value.code == 2 and "does not exist" in capsys.readouterr().err
+
+
+class _StopAt(BaseCallback):
+    """Ctrl-C once the run has taken ``team_steps`` team-steps; notes the monitor file's rows then."""
+
+    def __init__(self, team_steps, n_agents=4, out=None):
+        super().__init__()
+        self.stop, self.n, self.out = team_steps * n_agents, n_agents, out
+        self.rows_seen = None
+        self.start_state = None
+
+    def _on_training_start(self):
+        self.start_state = ({k: v.clone() for k, v in self.model.policy.state_dict().items()},
+                            copy.deepcopy(self.model.policy.optimizer.state_dict()))  # its tensors change in place
+
+    def _on_step(self):
+        if self.out is not None and self.model.num_timesteps >= self.stop:
+            assert not list(self.out.glob(".*monitor*")), "the monitor is written under its own name"
+            self.rows_seen = (_monitor_rows(self.out / "monitor.csv"), len(self.model.get_env().episodes))
+            raise KeyboardInterrupt
+        return True
+
+
+def _monitor_rows(path):
+    """(return, length) of each row of a TeamMonitor CSV (after its comment line and header)."""
+    lines = [line for line in path.read_text().splitlines() if not line.startswith("#")]
+    assert lines[0] == "r,l,t"
+    return [(float(r), int(float(l_))) for r, l_, _ in (line.split(",") for line in lines[1:])]
+
+
+def test_interrupted_warm_started_run_resumes_from_its_checkpoint_to_the_asked_team_steps(tmp_path):
+    import json
+
+    from baselines.rl.train import latest_checkpoint, read_monitor
+    from baselines.study.outputs import read_manifest
+
+    src, out = tmp_path / "src", tmp_path / "run"
+    train_marl(_cfg("mappo", 128), src)
+    # one rollout = 64 steps x 2 copies = 128 team-steps; a checkpoint every rollout
+    cfg = marl_config("mappo", "paper-1", 512, 0, overrides=SMOKE, n_envs=2, ppo={"n_steps": 64, "batch_size": 128},
+                      init_from=src, checkpoint_freq=128)
+    stop = _StopAt(256, out=out)
+    with pytest.raises(KeyboardInterrupt):
+        train_marl(cfg, out, callback=stop)
+    assert read_manifest(out)["status"] == "partial" and not (out / "model.zip").exists()
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["model_128_steps.zip", "model_256_steps.zip"]
+    rows, episodes = stop.rows_seen
+    assert len(rows) == episodes > 0  # visible during training, flushed per row
+    mid = json.loads((out / "config.json").read_text())
+    assert mid["training"]["finished"] is False and mid["training"]["team_steps"] == 256
+    assert mid["training"]["team_episodes"] == len(_monitor_rows(out / "monitor.csv"))
+    ckpt = PPO.load(out / "checkpoints" / "model_256_steps.zip", device="cpu",
+                    custom_objects={"policy_class": split_policy_class()})
+    assert ckpt.num_timesteps == 256 * 4
+
+    watch = _StopAt(10**9)
+    model, saved = train_marl({"team_steps": 640}, out, resume=True, callback=watch)  # --timesteps raises the total
+    t = saved["training"]
+    assert (t["team_steps"], t["agent_steps"], model.num_timesteps, t["finished"]) == (640, 2560, 2560, True)
+    assert [s_["from_team_step"] for s_ in t["sessions"]] == [0, 256] and t["wall_time_s"] > mid["training"]["wall_time_s"]
+    assert t["total_team_steps"] == 640 + 128  # the warm start's source counted once
+    # the resumed session starts from the checkpoint's weights and optimizer state, not from the source's weights
+    weights, optim = watch.start_state
+    src_model = PPO.load(src / "model.zip", device="cpu", custom_objects={"policy_class": split_policy_class()})
+    src_weights = src_model.policy.state_dict()
+    for k, v in ckpt.policy.state_dict().items():
+        np.testing.assert_array_equal(weights[k].numpy(), v.numpy())
+    assert any(not np.array_equal(weights[k].numpy(), src_weights[k].numpy()) for k in weights)
+    ref = ckpt.policy.optimizer.state_dict()["state"]
+    assert ref and all(np.array_equal(optim["state"][i]["exp_avg"].numpy(), ref[i]["exp_avg"].numpy()) for i in ref)
+    # the monitor files add up: every team episode of both sessions once, within the team-steps taken
+    first, second = _monitor_rows(out / "monitor.csv"), _monitor_rows(out / "resumed_256.monitor.csv")
+    assert len(first) + len(second) == t["team_episodes"] and sum(l_ for _, l_ in first) <= 256
+    x, y = read_monitor(out)
+    assert len(x) == t["team_episodes"] and x.max() <= 640 and x[len(first):].min() > 256
+    np.testing.assert_array_equal(y, [r for r, _ in first + second])
+    assert latest_checkpoint(out)[1] == 640
+    manifest = read_manifest(out)
+    assert manifest["status"] == "complete"
+    assert {"model.zip", "config.json", "monitor.csv", "resumed_256.monitor.csv"} <= set(manifest["files"])
+    assert manifest["files"]["monitor.csv"]["bytes"] == (out / "monitor.csv").stat().st_size
+    with pytest.raises(ValueError, match="holds checkpoints"):
+        train_marl(_cfg("mappo", 128), out)
+    with pytest.raises(ValueError, match="whole run config"):
+        train_marl({"team_steps": 128}, tmp_path / "empty", resume=True)
+
+
+def test_cli_resumes_mappo_and_raises_the_total(tmp_path, capsys):
+    import json
+
+    from baselines.cli import main
+
+    out = tmp_path / "m"
+    args = ["train", "--algo", "mappo", "--duration", "10", "--dt", "0.1", "--substeps", "2", "--n-envs", "2",
+            "--set", "n_steps=64", "batch_size=128", "--checkpoint-freq", "128", "--out", str(out), "--no-progress"]
+    assert main(args + ["--timesteps", "128", "--resume"]) == 0  # nothing to resume: from scratch
+    assert "starting from scratch" in capsys.readouterr().out
+    assert main(args + ["--timesteps", "256", "--resume"]) == 0
+    printed = capsys.readouterr().out
+    assert "team-step 128" in printed and "256 team-steps" in printed
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["team_steps"] == 256 and saved["checkpoint_freq"] == 128 and saved["training"]["agent_steps"] == 1024
+    assert (out / "resumed_128.monitor.csv").exists()
+    with pytest.raises(SystemExit) as exc:
+        main(args + ["--timesteps", "256"])
+    assert exc.value.code == 2 and "--resume" in capsys.readouterr().err
