@@ -59,10 +59,40 @@ def test_no_raw_time_in_the_observation():
 
 @pytest.mark.parametrize("field, value", [("reward", "exp"), ("credit", "mine"), ("team_view", "every"), ("frame", "body"),
                                           ("reward_scale", 0.0), ("squeeze_weight", -1.0), ("reward_scale", float("nan")),
-                                          ("squeeze_weight", True)])
+                                          ("squeeze_weight", True), ("coarse_scale", -1.0), ("coarse_weight", 1.5),
+                                          ("coarse_weight", float("inf"))])
 def test_mode_refuses_bad_fields(field, value):
     with pytest.raises(ConfigError, match=f"RLMode.{field}"):
         RLMode(**{field: value})
+
+
+def test_coarse_scale_belongs_to_the_bounded_reward():
+    with pytest.raises(ConfigError, match="RLMode.coarse_scale"):
+        RLMode(reward="linear", coarse_scale=5.0)
+
+
+def test_two_scale_bounded_reward_keeps_a_gradient_where_the_fine_one_is_flat():
+    kw = {**SHORT, "max_position_error": 0.5}
+    fine = RLReadyEnv("paper-1", RLMode(reward_scale=0.1), **kw)
+    two = RLReadyEnv("paper-1", RLMode(reward_scale=0.1, coarse_scale=5.0, coarse_weight=0.25), **kw)
+    plain = CoopManipEnv("paper-1", action_mode="normalized", **kw)
+    for e in (fine, two, plain):
+        e.reset(seed=0)
+    costs, rewards = [], []
+    while plain.agents:
+        _, rf, *_ = fine.step(_zero(fine))
+        _, r2, *_ = two.step(_zero(two))
+        _, rp, *_ = plain.step({a: np.zeros(6) for a in plain.agents})
+        c = -rp["agent_0"]  # the plain env's team cost of the step
+        assert r2["agent_0"] == pytest.approx(0.75 * np.exp(-c / 0.1) + 0.25 * np.exp(-c / 5.0), rel=1e-12)
+        assert rf["agent_0"] == pytest.approx(np.exp(-c / 0.1), rel=1e-12)
+        assert 0 < r2["agent_0"] <= 1
+        costs.append(c)
+        rewards.append((rf["agent_0"], r2["agent_0"]))
+    # the object drifts off: at the end the fine reward has flattened out, the two-scale one has not
+    (f0, t0), (f1, t1) = rewards[-2], rewards[-1]
+    assert costs[-1] > costs[-2] > 2.0
+    assert abs(f1 - f0) < 1e-8 < abs(t1 - t0)
 
 
 def test_raw_actions_refused():
