@@ -46,6 +46,7 @@ from baselines.study import compare as comparing
 from baselines.study import diagnose as diagnosing
 from baselines.study import noise_map
 from baselines.study import reproduce as reproducing
+from baselines.study.evaluate import FAULT_SOURCES
 from baselines.study.policies import check_policy, controller_names, load_controller, policy_names
 from controllers.registry import ControllerSpecError
 from coopmanip_env.scenario import PRESETS, ConfigError, make_scenario
@@ -304,10 +305,14 @@ def _add_evaluate(sub: Any) -> None:
     p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"shorten the episode [s] (default: the scenario's, {_durations(reproducing.SCENARIOS)} for the presets)")
     p.add_argument("--out", required=True, type=_out_dir, help="output directory")
-    p.add_argument("--faults", choices=("scenario", "heldout"), default="scenario",
-                   help="scenario: its own fault schedule; heldout: one draw per seed "
-                        "(baselines.study.evaluate; default: %(default)s)")
+    _add_faults_argument(p)
     p.set_defaults(run=_run_evaluate, parser=p)
+
+
+def _add_faults_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--faults", choices=FAULT_SOURCES, default=FAULT_SOURCES[0],
+                   help="scenario: its own fault schedule; heldout: one draw per seed "
+                        "(baselines.study.evaluate.heldout_faults; default: %(default)s)")
 
 
 def _run_evaluate(a: argparse.Namespace) -> int:
@@ -374,6 +379,7 @@ def _add_compare(sub: Any) -> None:
                    help=f"presets (default: {' '.join(comparing.SCENARIOS)})")
     p.add_argument("--duration", type=_positive_float, default=None,
                    help=f"shorten every episode [s] (default: the scenario's, {_durations(comparing.SCENARIOS)})")
+    _add_faults_argument(p)
     p.set_defaults(run=_run_compare, parser=p)
 
 
@@ -390,7 +396,7 @@ def _run_compare(a: argparse.Namespace) -> int:
                 pass  # compare skips it with a message
     out = Path(a.out)
     _, _, table = comparing.compare(tuple(a.policies), tuple(a.scenarios), a.episodes, a.seed, out=out,
-                                    command=a.command_line, **_duration_overrides(a.duration))
+                                    command=a.command_line, faults=a.faults, **_duration_overrides(a.duration))
     print(table)
     print(f"\ntable, records and plots in {out}")
     return 0

@@ -122,8 +122,13 @@ MARL_DEFAULTS: dict[str, Any] = {
     "overrides": {"dt": 0.1, "physics_substeps": 10, "duration": 110.0, "action_scale": [1.0, 0.5],
                   "initial_pose_noise_std": 0.05},
     # coopmanip_env.rl_mode.RLMode: bounded reward, own credit with a squeeze penalty (the shipped
-    # centralized PPO squeezes: 9x the scripted force fuel), neighbours' outputs observed
-    "mode": {"reward": "bounded", "reward_scale": 1.0, "coarse_scale": 0.0, "coarse_weight": 0.5, "squeeze_weight": 0.1,
+    # centralized PPO squeezes: 9x the scripted force fuel), neighbours' outputs observed. The reward
+    # has two scales: 0.3 (a 1 cm error costs 28 % of a step's reward) for precision, and 5, which
+    # still pays for closing in on the reference while a young policy lets the object drift off (a
+    # 0.3 scale alone is flat there: in 900k team-steps seed 2 learned to keep the object through
+    # whole episodes after 1,820 episodes (694k team-steps), seeds 0 and 1 never; with both scales
+    # seeds 0, 1 and 2 did after 800-1,220 episodes (305k-527k team-steps); README, "three seeds")
+    "mode": {"reward": "bounded", "reward_scale": 0.3, "coarse_scale": 5.0, "coarse_weight": 0.5, "squeeze_weight": 0.1,
              "credit": "own", "team_view": "neighbours", "frame": "reference"},
     # fault (probability 0.5, any time, one agent, per axis 0.3-1), saturation (0.4-1 N, N m,
     # probability 0.5), mass 0.7-1.4: the paper's two-agent fault schedule stays held out

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.study.evaluate import evaluate, markdown_table, summarize, write_results
+from baselines.study.evaluate import evaluate, heldout_faults, markdown_table, summarize, write_results
 from baselines.study.outputs import OutputFolder
 from baselines.study.policies import load_policy
 from coopmanip_env.scenario import make_scenario
@@ -33,8 +33,10 @@ POLICIES = ("zero", "nominal", "indirect", "direct", "rl")
 SCENARIOS = ("paper-1", "paper-2", "paper-3")
 
 
-def plot_tracking(out: OutputFolder, file_name: str, scenario: str, runs: dict[str, Any], **overrides: Any) -> Path:
-    """Position error [mm] and orientation error of each policy's run against time (log scale)."""
+def plot_tracking(out: OutputFolder, file_name: str, scenario: str, runs: dict[str, Any], fault_times: list[float] | None = None,
+                  **overrides: Any) -> Path:
+    """Position error [mm] and orientation error of each policy's run against time (log scale);
+    ``fault_times`` [s] dashed (default: the scenario's own faults)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -47,10 +49,11 @@ def plot_tracking(out: OutputFolder, file_name: str, scenario: str, runs: dict[s
         label = f"{name} ({'diverged' if res.diverged else 'ok'})"
         axes[0].semilogy(t, np.maximum(1e3 * np.asarray(tr["position_error"]), 1e-4), lw=0.9, label=label)
         axes[1].semilogy(t, np.maximum(np.asarray(tr["orientation_error"]), 1e-7), lw=0.9, label=label)
-    cfg = make_scenario(scenario, **overrides)
+    if fault_times is None:
+        fault_times = [ev.time for ev in make_scenario(scenario, **overrides).faults]
     for ax in axes:
-        for ev in cfg.faults:
-            ax.axvline(ev.time, color="k", ls="--", lw=0.8)
+        for t_fault in fault_times:
+            ax.axvline(t_fault, color="k", ls="--", lw=0.8)
         ax.grid(alpha=0.3, which="both")
     axes[0].set_ylabel("|p~| [mm]")
     axes[1].set_ylabel("|sigma~| [-]")
@@ -65,10 +68,12 @@ def plot_tracking(out: OutputFolder, file_name: str, scenario: str, runs: dict[s
 
 def compare(
     policies: tuple[str, ...] = POLICIES, scenarios: tuple[str, ...] = SCENARIOS, episodes: int = 1, seed0: int = 0,
-    out: Path | None = None, command: list[str] | None = None, **overrides: Any,
+    out: Path | None = None, command: list[str] | None = None, faults: str = "scenario", **overrides: Any,
 ) -> tuple[list[dict], list[dict], str]:
     """(records, summary, markdown table); writes files to ``out`` if given (atomically, with
     ``manifest.json``: :class:`baselines.study.outputs.OutputFolder`, ``command`` recorded there).
+    ``faults``: each scenario's own schedule, or ``"heldout"``: one draw per seed
+    (:func:`baselines.study.evaluate.heldout_faults`, the same draws for every policy).
     A policy that cannot be loaded (an unknown name or no model directory, or stable-baselines3
     missing for an RL one) is skipped with a message; an import path that names no ScriptedPolicy
     subclass raises :class:`controllers.registry.ControllerSpecError` before any run."""
@@ -79,18 +84,20 @@ def compare(
         except (ImportError, FileNotFoundError) as exc:
             print(f"skipping policy {spec!r}: {exc}")
     config = {"policies": list(policies), "scenarios": list(scenarios), "episodes": episodes, "seed": seed0,
-              "overrides": overrides}
+              "faults": faults, "overrides": overrides}
     with contextlib.ExitStack() as stack:
         folder = stack.enter_context(OutputFolder(out, command=command, config=config)) if out is not None else None
         records: list[dict] = []
         for scen in scenarios:
             runs = {}
             for pol in loaded.values():
-                recs, results = evaluate(pol, scen, episodes, seed0, keep_traces=True, **overrides)
+                recs, results = evaluate(pol, scen, episodes, seed0, keep_traces=True, faults=faults, **overrides)
                 records.extend(recs)
                 runs[recs[0]["policy"]] = results[0]
-            if folder is not None:
-                plot_tracking(folder, f"tracking_{scen}.png", scen, runs, **overrides)
+            if folder is not None and runs:
+                cfg = make_scenario(scen, **overrides)  # the plotted first seed's held-out draw, every policy's
+                times = [f.time for f in heldout_faults(cfg.n_agents, cfg.duration, seed0)] if faults == "heldout" else None
+                plot_tracking(folder, f"tracking_{scen}.png", scen, runs, fault_times=times, **overrides)
         summary = summarize(records)
         table = markdown_table(summary)
         if folder is not None:

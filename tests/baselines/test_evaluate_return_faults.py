@@ -51,3 +51,28 @@ def test_evaluate_records_the_faults_it_ran():
     assert plain["faults"][0][0] == 85.0  # the scenario's own schedule
     with pytest.raises(ValueError, match="faults must be one of"):
         run_episode(ZeroPolicy, "paper-2", 0, faults="random")
+
+
+def test_compare_draws_the_same_heldout_faults_for_every_policy(tmp_path, capsys):
+    import json
+
+    from baselines.cli import main
+
+    out = tmp_path / "cmp"
+    assert main(["compare", "--policies", "nominal", "zero", "--scenarios", "paper-1", "--episodes", "2", "--duration", "20",
+                 "--faults", "heldout", "--out", str(out)]) == 0
+    records = json.loads((out / "records.json").read_text())
+    cfg_n, duration = 4, 20.0
+    for rec in records:
+        expected = heldout_faults(cfg_n, duration, rec["seed"])
+        assert [f[0] for f in rec["faults"]] == [f.time for f in expected]
+        assert [f[1] for f in rec["faults"]] == [f.agent for f in expected]
+    by_seed = {}
+    for rec in records:
+        by_seed.setdefault(rec["seed"], []).append(rec["faults"])
+    assert len(by_seed) == 2 and all(a == b for a, b in by_seed.values())  # nominal's draw is zero's
+    assert by_seed[0] != by_seed[1]
+    assert json.loads((out / "manifest.json").read_text())["config"]["faults"] == "heldout"
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", "--faults", "some", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2 and "--faults" in capsys.readouterr().err

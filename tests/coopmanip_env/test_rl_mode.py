@@ -67,7 +67,7 @@ def test_mode_refuses_bad_fields(field, value):
 
 
 def test_coarse_scale_belongs_to_the_bounded_reward():
-    with pytest.raises(ConfigError, match="RLMode.coarse_scale"):
+    with pytest.raises(ConfigError, match=r"RLMode\.coarse_scale"):
         RLMode(reward="linear", coarse_scale=5.0)
 
 
