@@ -90,13 +90,20 @@ def test_cli_trains_mappo_and_refuses_single_agent_flags(tmp_path, capsys):
     assert exc.value.code == 2 and "--fields" in capsys.readouterr().err
 
 
-def test_shipped_mappo_policy_loads_through_the_registry_and_acts():
+@pytest.mark.parametrize("name", ["mappo-paper-1", "ippo-paper-1"])
+def test_shipped_marl_policies_load_through_the_registry_and_act(name):
+    import hashlib
+    import json
+
     from baselines.study.evaluate import run_episode
     from baselines.study.policies import SHIPPED_POLICY, load_policy
 
-    path = SHIPPED_POLICY.parent / "mappo-paper-1"
+    path = SHIPPED_POLICY.parent / name
     policy = load_policy(str(path))
-    assert isinstance(policy, MARLPolicy) and policy.period == 0.1
+    assert isinstance(policy, MARLPolicy) and policy.period == 0.1 and policy.config["algo"] == name.split("-")[0]
+    # the warm start's source is shipped beside it: the model its config names, by SHA-256
+    source = json.loads((path / "config.json").read_text())["init_from"]
+    assert hashlib.sha256((path / "stage1" / "model.zip").read_bytes()).hexdigest() == source["model_sha256"]
     rec, _ = run_episode(policy, "paper-1", 0, duration=10.0)
     assert rec["steps"] == 100 and rec["success"] and rec["position_error_mm"] < 100
 
