@@ -28,7 +28,8 @@ def _help(*argv: str) -> str:
 
 
 def test_every_invocation_in_the_readme_parses():
-    lines = [ln.split("#")[0].strip() for ln in README.read_text().splitlines()]
+    text = re.sub(r"\\\n\s*", " ", README.read_text())  # shell line continuations: one command per line
+    lines = [ln.split("#")[0].strip() for ln in text.splitlines()]
     commands = []
     for ln in lines:
         for m in re.finditer(r"(?:^|`|&& )(coopmanip (?:reproduce|train|evaluate|compare)[^`&]*)", ln):
