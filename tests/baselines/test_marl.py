@@ -280,3 +280,19 @@ def test_cli_resumes_mappo_and_raises_the_total(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(args + ["--timesteps", "256"])
     assert exc.value.code == 2 and "--resume" in capsys.readouterr().err
+
+
+def test_training_is_reproducible_from_its_seed(tmp_path):
+    """The same command gives the same model: what lets a shipped policy's README name its command."""
+    import json
+
+    first, _ = train_marl(_cfg("mappo", 256), tmp_path / "a")
+    again, _ = train_marl(_cfg("mappo", 256), tmp_path / "b")
+    other, _ = train_marl(marl_config("mappo", "paper-1", 256, 1, overrides=SMOKE, n_envs=2,
+                                      ppo={"n_steps": 64, "batch_size": 128}), tmp_path / "c")
+    a, b, c = (m.policy.state_dict() for m in (first, again, other))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+    rows = [(tmp_path / d / "monitor.csv").read_text().splitlines()[2:] for d in ("a", "b")]
+    assert [r.split(",")[:2] for r in rows[0]] == [r.split(",")[:2] for r in rows[1]]  # returns and lengths (not times)
+    assert json.loads((tmp_path / "a" / "config.json").read_text())["seed"] == 0
