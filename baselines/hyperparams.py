@@ -127,7 +127,7 @@ MARL_DEFAULTS: dict[str, Any] = {
     # still pays for closing in on the reference while a young policy lets the object drift off (a
     # 0.3 scale alone is flat there: in 900k team-steps seed 2 learned to keep the object through
     # whole episodes after 1,820 episodes (694k team-steps), seeds 0 and 1 never; with both scales
-    # seeds 0, 1 and 2 did after 800-1,220 episodes (305k-527k team-steps); README, "three seeds")
+    # seeds 0, 1 and 2 did after 800-1,220 episodes (305k-527k team-steps); README, "Shipped IPPO and MAPPO policies")
     "mode": {"reward": "bounded", "reward_scale": 0.3, "coarse_scale": 5.0, "coarse_weight": 0.5, "squeeze_weight": 0.1,
              "credit": "own", "team_view": "neighbours", "frame": "reference"},
     # fault (probability 0.5, any time, one agent, per axis 0.3-1), saturation (0.4-1 N, N m,
