@@ -13,9 +13,9 @@ compare figures from the same run.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
+from timing import wall_times
 
 import coopmanip_env as cm
 from controllers.runner import simulate
@@ -49,11 +49,7 @@ def main() -> None:
     print(f"{args.scenario}, {args.controller}, {base.duration:g} s per run, median of {args.repeats}")
     for name, cfg in cases.items():
         res = simulate(cfg, args.controller, seed=0)  # warm-up (compilation, caches)
-        walls = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            simulate(cfg, args.controller, seed=0)
-            walls.append(time.perf_counter() - t0)
+        walls = wall_times(lambda cfg=cfg: simulate(cfg, args.controller, seed=0), args.repeats)
         rtf = res.steps * cfg.dt / float(np.median(walls))
         outcome = "kept" if not res.diverged else f"lost at step {res.steps}"
         print(f"  {name:<11} {rtf:8.0f} x real time  ({outcome}, {len(cfg.faults)} faults)")

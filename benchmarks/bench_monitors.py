@@ -13,18 +13,9 @@ from __future__ import annotations
 
 import argparse
 import inspect
-import time
 
 import numpy as np
-
-
-def times(fn, repeats: int) -> np.ndarray:
-    out = np.empty(repeats)
-    for r in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out[r] = time.perf_counter() - t0
-    return out
+from timing import wall_times
 
 
 def main() -> None:
@@ -43,7 +34,7 @@ def main() -> None:
     steps = simulate(a.scenario, a.controller).steps
     print(f"simulate({a.scenario!r}, {a.controller!r}): {steps} steps, {a.repeats} repeats")
     for name, fn in runs.items():
-        t = times(fn, a.repeats)
+        t = wall_times(fn, a.repeats)
         print(f"  {name:14s} median {np.median(t) * 1e3:8.1f} ms  (min {t.min() * 1e3:.1f}, max {t.max() * 1e3:.1f})")
 
 
