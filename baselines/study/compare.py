@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.study.evaluate import evaluate, heldout_faults, markdown_table, summarize, write_results
+from baselines.study.evaluate import episode_overrides, evaluate, markdown_table, summarize, write_results
 from baselines.study.outputs import OutputFolder
 from baselines.study.policies import load_policy
 from coopmanip_env.scenario import make_scenario
@@ -33,10 +33,9 @@ POLICIES = ("zero", "nominal", "indirect", "direct", "rl")
 SCENARIOS = ("paper-1", "paper-2", "paper-3")
 
 
-def plot_tracking(out: OutputFolder, file_name: str, scenario: str, runs: dict[str, Any], fault_times: list[float] | None = None,
-                  **overrides: Any) -> Path:
+def plot_tracking(out: OutputFolder, file_name: str, scenario: str, runs: dict[str, Any], **overrides: Any) -> Path:
     """Position error [mm] and orientation error of each policy's run against time (log scale);
-    ``fault_times`` [s] dashed (default: the scenario's own faults)."""
+    the fault times of the scenario with ``overrides`` (the runs' episode) dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,11 +48,10 @@ def plot_tracking(out: OutputFolder, file_name: str, scenario: str, runs: dict[s
         label = f"{name} ({'diverged' if res.diverged else 'ok'})"
         axes[0].semilogy(t, np.maximum(1e3 * np.asarray(tr["position_error"]), 1e-4), lw=0.9, label=label)
         axes[1].semilogy(t, np.maximum(np.asarray(tr["orientation_error"]), 1e-7), lw=0.9, label=label)
-    if fault_times is None:
-        fault_times = [ev.time for ev in make_scenario(scenario, **overrides).faults]
+    cfg = make_scenario(scenario, **overrides)
     for ax in axes:
-        for t_fault in fault_times:
-            ax.axvline(t_fault, color="k", ls="--", lw=0.8)
+        for ev in cfg.faults:
+            ax.axvline(ev.time, color="k", ls="--", lw=0.8)
         ax.grid(alpha=0.3, which="both")
     axes[0].set_ylabel("|p~| [mm]")
     axes[1].set_ylabel("|sigma~| [-]")
@@ -94,10 +92,8 @@ def compare(
                 recs, results = evaluate(pol, scen, episodes, seed0, keep_traces=True, faults=faults, **overrides)
                 records.extend(recs)
                 runs[recs[0]["policy"]] = results[0]
-            if folder is not None and runs:
-                cfg = make_scenario(scen, **overrides)  # the plotted first seed's held-out draw, every policy's
-                times = [f.time for f in heldout_faults(cfg.n_agents, cfg.duration, seed0)] if faults == "heldout" else None
-                plot_tracking(folder, f"tracking_{scen}.png", scen, runs, fault_times=times, **overrides)
+            if folder is not None and runs:  # the first seed's episode, with every policy
+                plot_tracking(folder, f"tracking_{scen}.png", scen, runs, **episode_overrides(scen, seed0, faults, **overrides))
         summary = summarize(records)
         table = markdown_table(summary)
         if folder is not None:

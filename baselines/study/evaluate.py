@@ -48,7 +48,7 @@ from baselines.study.stats import summarize_groups
 from coopmanip_env.rl_mode import team_rewards
 from coopmanip_env.scenario import FaultEvent, make_scenario
 
-__all__ = ["METRICS", "RECORD_KEYS", "FAULT_SOURCES", "heldout_faults",
+__all__ = ["METRICS", "RECORD_KEYS", "FAULT_SOURCES", "heldout_faults", "episode_overrides",
            "run_episode", "evaluate", "summarize", "markdown_table", "write_results", "load_policy"]
 
 #: the metrics summarised over seeds
@@ -73,15 +73,22 @@ def heldout_faults(n_agents: int, duration: float, seed: int) -> tuple[FaultEven
     return tuple(FaultEvent(t, int(i), tuple(float(x) for x in rng.uniform(0.2, 0.6, 6))) for i in sorted(agents))
 
 
-def run_episode(policy: Any, scenario: str, seed: int, faults: str = "scenario", **overrides: Any) -> tuple[dict, Any]:
-    """(record, RunResult) of one episode of a loaded policy (:func:`load_policy`); ``faults``
-    one of :data:`FAULT_SOURCES`."""
+def episode_overrides(scenario: str, seed: int, faults: str = "scenario", **overrides: Any) -> dict:
+    """The scenario overrides of the episode of ``seed``: ``overrides``, plus the held-out draw
+    of ``seed`` as ``faults`` with ``faults="heldout"`` (one of :data:`FAULT_SOURCES`)."""
     if faults not in FAULT_SOURCES:
         raise ValueError(f"faults must be one of {FAULT_SOURCES}, got {faults!r}")
+    if faults == "scenario":
+        return dict(overrides)
     cfg = make_scenario(scenario, **overrides)
-    if faults == "heldout":
-        overrides = {**overrides, "faults": heldout_faults(cfg.n_agents, cfg.duration, seed)}
-        cfg = make_scenario(scenario, **overrides)
+    return {**overrides, "faults": heldout_faults(cfg.n_agents, cfg.duration, seed)}
+
+
+def run_episode(policy: Any, scenario: str, seed: int, faults: str = "scenario", **overrides: Any) -> tuple[dict, Any]:
+    """(record, RunResult) of one episode of a loaded policy (:func:`load_policy`); ``faults``
+    one of :data:`FAULT_SOURCES` (:func:`episode_overrides`)."""
+    overrides = episode_overrides(scenario, seed, faults, **overrides)
+    cfg = make_scenario(scenario, **overrides)
     res = run_policy(policy, scenario, seed, **overrides)
     rec = res.record()
     tr = res.traces
